@@ -23,7 +23,7 @@ import time
 from typing import Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from lpv_ident.nodes import STREAM_SUB_QOS
+from lpv_ident.nodes import make_executor, STREAM_SUB_QOS
 from lpv_ident.pipeline import ErrorStats
 from lpv_ident.resources import config_dir
 from lpv_ident.validation import InputError
@@ -252,9 +252,13 @@ class Suite:
         else:
             rclpy.init(args=['runner', *ros_args], context=self.context, domain_id=domain)
         self.monitor = Monitor(args.horizon, watch_np=args.mpc, context=self.context)
-        executor_class = (MultiThreadedExecutor if args.single_process and
-                          args.executor == 'multi' else SingleThreadedExecutor)
-        self.executor = executor_class(context=self.context)
+        if args.single_process:
+            # The recorder needs message info, which the EventsExecutor does not deliver.
+            executor_class = (MultiThreadedExecutor if args.executor == 'multi'
+                              else SingleThreadedExecutor)
+            self.executor = executor_class(context=self.context)
+        else:
+            self.executor = make_executor(context=self.context)
         self.executor.add_node(self.monitor)
 
     def _ros_args(self, names) -> List[str]:

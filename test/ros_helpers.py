@@ -59,13 +59,15 @@ def warm_core_cache() -> None:
 class NodeProcess:
     """One node in its own process: ``python -m <module> --ros-args <ros_args>``."""
 
-    def __init__(self, module: str, domain_id: int, ros_args=(), extra_args=()):
+    def __init__(self, module: str, domain_id: int, ros_args=(), extra_args=(),
+                 env=None):
         warm_core_cache()
         self.module = module if '.' in module else f'lpv_ident.nodes.{module}'
         self._log = tempfile.NamedTemporaryFile(prefix=module.rsplit('.', 1)[-1] + '_',
                                                 suffix='.log', delete=False)
         cmd = [sys.executable, '-m', self.module, *extra_args, '--ros-args', *ros_args]
-        self.process = subprocess.Popen(cmd, env=ros_env(domain_id), cwd=str(REPO),
+        self.process = subprocess.Popen(cmd, env=dict(ros_env(domain_id), **(env or {})),
+                                        cwd=str(REPO),
                                         stdout=self._log, stderr=subprocess.STDOUT)
 
     @property

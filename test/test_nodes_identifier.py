@@ -9,7 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident import model_codec
 from lpv_ident.config import IdentifierConfig
 from lpv_ident.mlos_elm import MLOSELM
-from lpv_ident.nodes import MODEL_SUB_QOS, SAMPLE_PUB_QOS, STREAM_QOS
+from lpv_ident.nodes import EXECUTOR_ENV, MODEL_SUB_QOS, SAMPLE_PUB_QOS, STREAM_QOS
 from lpv_ident.prediction import predict, relative_error_pct
 from lpv_ident.sample_codec import encode_sample
 import numpy as np
@@ -54,8 +54,10 @@ def offline_run(rows, k0=0):
 class Suite:
     """Identifier + predictor processes and a probe that publishes samples and collects."""
 
-    def __init__(self, tmp_path, identifier_args=(), start_predictor=True, namespace=''):
+    def __init__(self, tmp_path, identifier_args=(), start_predictor=True, namespace='',
+                 executor=None):
         self.domain = private_domain_id()
+        self.env = {EXECUTOR_ENV: executor} if executor else {}
         self.tmp_path = tmp_path
         self.processes = []
         self.remap = ['-r', f'__ns:={namespace}'] if namespace else []
@@ -70,7 +72,7 @@ class Suite:
         self.predictor = self.start('predictor_node', self.remap) if start_predictor else None
 
     def start(self, module, ros_args=()):
-        process = NodeProcess(module, self.domain, ros_args)
+        process = NodeProcess(module, self.domain, ros_args, env=self.env)
         self.processes.append(process)
         return process
 
@@ -112,8 +114,9 @@ def suite(tmp_path):
         s.close()
 
 
-def test_every_sample_gets_a_model_and_forecast_errors_match_the_core(suite):
-    s = suite()
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_every_sample_gets_a_model_and_forecast_errors_match_the_core(suite, executor):
+    s = suite(executor=executor)
     rows = engine_like_rows(300, seed=11)
     s.wait_ready(2)
     s.probe.wait_publishers('forecast_error')
@@ -253,6 +256,15 @@ def test_invalid_parameter_stops_the_node_naming_it(module, args, name):
     try:
         assert proc.wait() == 2
         assert name in proc.output and 'invalid parameter' in proc.output
+    finally:
+        proc.close()
+
+
+def test_an_unknown_executor_stops_the_node_naming_it():
+    proc = NodeProcess('identifier_node', private_domain_id(), env={EXECUTOR_ENV: 'fast'})
+    try:
+        assert proc.wait() == 2
+        assert EXECUTOR_ENV in proc.output and "'fast'" in proc.output
     finally:
         proc.close()
 

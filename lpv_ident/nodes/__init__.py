@@ -7,6 +7,7 @@ module's ``main`` calls.
 """
 
 import array
+import os
 import sys
 from typing import Callable, Optional, Sequence
 
@@ -15,7 +16,7 @@ from lpv_ident.validation import InputError
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Samples as published: reliable and transient local (the last 1000 are kept), so that a
@@ -148,24 +149,59 @@ def use_sim_time(node) -> bool:
     return bool(node.get_parameter('use_sim_time').value)
 
 
+#: Environment variable choosing the executor of a node process: ``events`` (default) or
+#: ``single``.
+EXECUTOR_ENV = 'LPV_IDENT_EXECUTOR'
+EXECUTORS = ('events', 'single')
+#: Longest wait of one spin_once (s): how soon a node notices ``exit_requested``.
+SPIN_TIMEOUT_S = 0.1
+
+
+def make_executor(kind: Optional[str] = None, context=None) -> Executor:
+    """
+    Return the executor a node process spins on.
+
+    ``events`` (the default) is rclpy's EventsExecutor (``rclpy.experimental``, in Jazzy since
+    rclpy 7.1.4): its event queue lives in C++ and costs about a third of the
+    SingleThreadedExecutor's CPU per received message here (bench/bench_executor.py).
+    ``single`` is the classic SingleThreadedExecutor. ``kind`` defaults to the
+    ``LPV_IDENT_EXECUTOR`` environment variable; an unknown name raises ValueError.
+    """
+    kind = kind or os.environ.get(EXECUTOR_ENV) or 'events'
+    if kind not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: must be one of {list(EXECUTORS)}')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
 def run(node_class, args: Optional[Sequence[str]] = None) -> None:
     """
     Run one node in the Jazzy ``main()`` shape; an invalid parameter exits with status 2.
 
     ``rclpy.init`` (which also installs the SIGINT/SIGTERM handlers), build the node before
-    ``try``, spin, and always destroy the node and shut down.
+    ``try``, spin on :func:`make_executor` (the kind the node class names in ``EXECUTOR``, if
+    any, else the environment's) until shutdown (Ctrl-C, SIGTERM) or until the node
+    sets ``exit_requested``, and always destroy the node and shut down. The loop is made of
+    ``spin_once`` calls because the EventsExecutor's ``spin()`` does not return on SIGINT.
     """
     rclpy.init(args=args)
     try:
+        executor = make_executor(getattr(node_class, 'EXECUTOR', None))
         node = node_class()
-    except ParameterError as exc:
-        rclpy.logging.get_logger(node_class.NODE_NAME).fatal(f'invalid parameter: {exc}')
+    except (ParameterError, ValueError) as exc:
+        what = 'invalid parameter' if isinstance(exc, ParameterError) else 'invalid setting'
+        rclpy.logging.get_logger(node_class.NODE_NAME).fatal(f'{what}: {exc}')
         rclpy.try_shutdown()
         sys.exit(2)
     try:
-        rclpy.spin(node)
+        executor.add_node(node)
+        while rclpy.ok() and not getattr(node, 'exit_requested', False):
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()

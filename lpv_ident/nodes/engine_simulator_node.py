@@ -89,7 +89,11 @@ class EngineSimulatorNode(Node):
         self.last_error = ''
         self.started_at = None
         self.done = False
+        #: Read by :func:`lpv_ident.nodes.run`: leave the spin loop and exit with status 0.
+        self.exit_requested = False
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._sample_msg, self._sample_names = JointState(), None
+        self._clock_msg, self._signal_msg = ClockMsg(), Float64()
         self.tick_timer = self.create_timer(min(cfg.sample_period_s / self.speed_up, 0.1),
                                             self.tick, clock=self._steady)
         self.diag_timer = self.create_timer(float(period), self.publish_diagnostics,
@@ -176,18 +180,21 @@ class EngineSimulatorNode(Node):
         values = {name: getattr(measured, name) for name in SIGNALS}
         values.update({name: getattr(sample, name) for name in EXTRA})
         names, positions = encode_sample(sample.k, values, stream_id=self.stream_id)
-        msg = JointState()
+        # Messages are reused: publish() serializes at once, so only the values change.
+        msg = self._sample_msg
         stamp = seconds_to_ns(sample.t_s)
         set_stamp(msg.header.stamp, stamp)
-        msg.name = names
+        if names != self._sample_names:
+            self._sample_names = names
+            msg.name = names
         msg.position = float_array(positions)
         if self.clock_pub is not None:
-            clock = ClockMsg()
-            set_stamp(clock.clock, stamp)
-            self.clock_pub.publish(clock)
+            set_stamp(self._clock_msg.clock, stamp)
+            self.clock_pub.publish(self._clock_msg)
         self.sample_pub.publish(msg)
         for name, pub in self.signal_pubs.items():
-            pub.publish(Float64(data=values[name]))
+            self._signal_msg.data = values[name]
+            pub.publish(self._signal_msg)
         self.n_published += 1
 
     def _finish(self) -> None:
@@ -197,7 +204,7 @@ class EngineSimulatorNode(Node):
         if self.exit_when_done:
             acked = self.sample_pub.wait_for_all_acked(Duration(seconds=10))
             self.get_logger().info(f'exiting; all samples acknowledged: {acked}')
-            raise SystemExit(0)
+            self.exit_requested = True
 
     def publish_diagnostics(self) -> None:
         """Publish progress, mode, fallbacks and events."""

@@ -49,6 +49,9 @@ class RecorderNode(Node):
     """Record topics, serialized as received, into a rosbag2 bag."""
 
     NODE_NAME = 'recorder'
+    #: The bag needs each message's info (reception time, writer sequence number), which the
+    #: Jazzy EventsExecutor does not deliver to callbacks (it raises SystemError).
+    EXECUTOR = 'single'
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
