@@ -65,13 +65,7 @@ class LPVModel:
 
     def scales(self) -> Tuple[np.ndarray, ...]:
         """Return (center, half_span) of x, u and y, in that order (Eq. 5 as an affine map)."""
-        norm = self.normalizer
-        nx, nu = len(self.state_names), len(self.input_names)
-        cx, sx = norm.center[:nx], norm.half_span[:nx]
-        cu, su = norm.center[nx:nx + nu], norm.half_span[nx:nx + nu]
-        cy = np.concatenate([cx, norm.center[nx + nu:]])
-        sy = np.concatenate([sx, norm.half_span[nx + nu:]])
-        return cx, sx, cu, su, cy, sy
+        return self.normalizer.split(len(self.state_names), len(self.input_names))
 
     def to_physical(self) -> PhysicalLPVModel:
         """

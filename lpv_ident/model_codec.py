@@ -21,7 +21,7 @@ x(k+1) = A_p x + B_p u + f_p and y = C_p x + D_p u + g_p (y = [states, outputs])
 
 from dataclasses import dataclass
 import re
-from typing import Dict, List, NamedTuple, Sequence, Tuple
+from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
 from lpv_ident.lpv_model import LPVModel
 from lpv_ident.normalization import Normalizer
@@ -175,27 +175,84 @@ def _parse_layout(dims) -> List[Section]:
     return sections
 
 
+class _DecodePlan(NamedTuple):
+    """What a layout tells once: the sections, their slices and the signal names."""
+
+    sections: Dict[str, Section]
+    total: int
+    states: Tuple[str, ...]
+    inputs: Tuple[str, ...]
+    outputs: Tuple[str, ...]
+    ranges: Optional[slice]   # x_range, u_range, o_range when they follow each other
+
+
+_PLAN_CACHE: Dict[tuple, _DecodePlan] = {}
+_NORMALIZER_CACHE: Dict[tuple, Normalizer] = {}
+_REQUIRED = ('version', 'k', 't_s', 'alpha', 'alpha_norm', 'A', 'B', 'C', 'D', 'x_range',
+             'u_range', 'o_range')
+
+
+def _decode_plan(dims) -> _DecodePlan:
+    """Parse and check a layout (cached per layout): sections present, shapes consistent."""
+    key = tuple((str(d.label), int(d.size), int(d.stride)) for d in dims)
+    plan = _PLAN_CACHE.get(key)
+    if plan is not None:
+        return plan
+    sections = {s.name: s for s in parse_layout(dims)}
+    missing = [name for name in _REQUIRED if name not in sections]
+    if missing:
+        raise InputError(f'model message lacks sections {missing}')
+    states = sections['x_range'].signals
+    inputs = sections['u_range'].signals
+    outputs = sections['o_range'].signals
+    nx, nu, no = len(states), len(inputs), len(outputs)
+    shapes = {'A': (nx, nx), 'B': (nx, nu), 'C': (nx + no, nx), 'D': (nx + no, nu),
+              'x_range': (nx, 2), 'u_range': (nu, 2), 'o_range': (no, 2)}
+    for name, shape in shapes.items():
+        if sections[name].shape != shape:
+            raise InputError(f'model section {name} has shape {sections[name].shape}, the '
+                             f'signal names need {shape}')
+    x_range, u_range, o_range = (sections[n] for n in ('x_range', 'u_range', 'o_range'))
+    consecutive = (u_range.offset == x_range.offset + x_range.size
+                   and o_range.offset == u_range.offset + u_range.size)
+    plan = _DecodePlan(sections, sum(sec.size for sec in sections.values()), states, inputs,
+                       outputs, slice(x_range.offset, o_range.offset + o_range.size)
+                       if consecutive else None)
+    if len(_PLAN_CACHE) > 64:
+        _PLAN_CACHE.clear()
+    _PLAN_CACHE[key] = plan
+    return plan
+
+
+def _normalizer(names: Tuple[str, ...], ranges: np.ndarray) -> Normalizer:
+    """Return the Normalizer of ``ranges`` (rows d_min, d_max), cached: they rarely change."""
+    key = (names, ranges.tobytes())
+    norm = _NORMALIZER_CACHE.get(key)
+    if norm is None:
+        norm = Normalizer(names, ranges[:, 0], ranges[:, 1])
+        if len(_NORMALIZER_CACHE) > 64:
+            _NORMALIZER_CACHE.clear()
+        _NORMALIZER_CACHE[key] = norm
+    return norm
+
+
 def decode_model(msg, allow_non_finite: bool = False) -> LPVModel:
     """
     Rebuild the :class:`LPVModel` from a Float64MultiArray-like ``msg``.
 
     ``msg`` needs ``.layout.dim`` (label/size/stride) and ``.data``; ``layout.data_offset`` must
     be 0 when present. Non-finite values raise :class:`InputError` unless ``allow_non_finite``.
+    The layout is parsed and checked once per distinct layout (cached).
     """
     layout = msg.layout
     if int(getattr(layout, 'data_offset', 0)) != 0:
         raise InputError(f'layout.data_offset must be 0, got {layout.data_offset}')
-    sections = {s.name: s for s in parse_layout(layout.dim)}
+    plan = _decode_plan(layout.dim)
+    sections = plan.sections
     data = np.asarray(msg.data, dtype=np.float64)
-    total = sum(s.size for s in sections.values())
-    if data.ndim != 1 or data.size != total:
-        raise InputError(f'model data has {data.size} values, layout describes {total}')
-    required = ('version', 'k', 't_s', 'alpha', 'alpha_norm', 'A', 'B', 'C', 'D',
-                'x_range', 'u_range', 'o_range')
-    missing = [name for name in required if name not in sections]
-    if missing:
-        raise InputError(f'model message lacks sections {missing}')
-    if not allow_non_finite and not np.all(np.isfinite(data)):
+    if data.ndim != 1 or data.size != plan.total:
+        raise InputError(f'model data has {data.size} values, layout describes {plan.total}')
+    if not allow_non_finite and not np.isfinite(data).all():
         bad = [s.name for s in sections.values()
                if not np.all(np.isfinite(data[s.offset:s.offset + s.size]))]
         raise InputError(f'model message has non-finite values in {bad}')
@@ -208,25 +265,16 @@ def decode_model(msg, allow_non_finite: bool = False) -> LPVModel:
     version = get('version')
     if version != FORMAT_VERSION:
         raise InputError(f'model format version {version:g} is not {FORMAT_VERSION}')
-    states = sections['x_range'].signals
-    inputs = sections['u_range'].signals
-    outputs = sections['o_range'].signals
-    nx, nu, no = len(states), len(inputs), len(outputs)
-    shapes = {'A': (nx, nx), 'B': (nx, nu), 'C': (nx + no, nx), 'D': (nx + no, nu),
-              'x_range': (nx, 2), 'u_range': (nu, 2), 'o_range': (no, 2)}
-    for name, shape in shapes.items():
-        if sections[name].shape != shape:
-            raise InputError(f'model section {name} has shape {sections[name].shape}, the '
-                             f'signal names need {shape}')
     k = get('k')
     if k != int(k) or k < 0:
         raise InputError(f'model sample index k must be a non-negative integer, got {k}')
-    ranges = np.concatenate([get('x_range'), get('u_range'), get('o_range')], axis=0)
-    normalizer = Normalizer(states + inputs + outputs, ranges[:, 0], ranges[:, 1])
+    ranges = (data[plan.ranges].reshape(-1, 2) if plan.ranges is not None else
+              np.concatenate([get('x_range'), get('u_range'), get('o_range')], axis=0))
+    normalizer = _normalizer(plan.states + plan.inputs + plan.outputs, ranges)
     return LPVModel(k=int(k), t_s=get('t_s'), alpha=get('alpha'), alpha_norm=get('alpha_norm'),
                     A=get('A').copy(), B=get('B').copy(), C=get('C').copy(), D=get('D').copy(),
-                    state_names=states, input_names=inputs, output_names=outputs,
-                    normalizer=normalizer)
+                    state_names=plan.states, input_names=plan.inputs,
+                    output_names=plan.outputs, normalizer=normalizer)
 
 
 def index_table(model: LPVModel) -> List[Tuple[str, int, int]]:

@@ -38,6 +38,27 @@ class Normalizer:
             raise InputError(f'normalization range must have d_max > d_min for {bad}')
         self.center = 0.5 * (self.d_max + self.d_min)
         self.half_span = 0.5 * (self.d_max - self.d_min)
+        for values in (self.d_min, self.d_max, self.center, self.half_span):
+            values.flags.writeable = False   # shared by models and the split cache below
+        self._splits = {}
+
+    def split(self, n_x: int, n_u: int):
+        """
+        Return (center, half_span) of x, u and y = [x, outputs] (Eq. 5 as an affine map).
+
+        The signals are ordered states (``n_x``), inputs (``n_u``), outputs; the arrays are
+        computed once per ``(n_x, n_u)`` and are read-only.
+        """
+        key = (n_x, n_u)
+        out = self._splits.get(key)
+        if out is None:
+            c, s = self.center, self.half_span
+            cy = np.concatenate([c[:n_x], c[n_x + n_u:]])
+            sy = np.concatenate([s[:n_x], s[n_x + n_u:]])
+            cy.flags.writeable = sy.flags.writeable = False
+            out = (c[:n_x], s[:n_x], c[n_x:n_x + n_u], s[n_x:n_x + n_u], cy, sy)
+            self._splits[key] = out
+        return out
 
     @classmethod
     def from_data(cls, names: Sequence[str], data, pad_fraction: float = 0.0) -> 'Normalizer':

@@ -135,3 +135,34 @@ def test_missing_physical_sections_are_optional_but_core_ones_are_not(model):
     msg = as_message(layout[:5], data[:5])
     with pytest.raises(InputError, match='lacks sections'):
         mc.decode_model(msg)
+
+
+def test_sections_in_another_order_decode_the_same(model):
+    # A third-party encoder may order the sections differently: move u_range to the end.
+    layout, data = mc.encode_model(model)
+    order = [i for i, d in enumerate(layout) if not d.label.startswith('u_range')]
+    order.append(next(i for i, d in enumerate(layout) if d.label.startswith('u_range')))
+    new_layout, chunks, offset = [], [], 0
+    for i in order:
+        dim = layout[i]
+        chunks.append(data[dim.stride:dim.stride + dim.size])
+        new_layout.append(dim._replace(stride=offset))
+        offset += dim.size
+    back = mc.decode_model(as_message(new_layout, np.concatenate(chunks)))
+    np.testing.assert_array_equal(back.normalizer.d_min, model.normalizer.d_min)
+    np.testing.assert_array_equal(back.normalizer.d_max, model.normalizer.d_max)
+    np.testing.assert_array_equal(back.B, model.B)
+
+
+def test_a_cached_layout_still_rejects_bad_values(model):
+    # The layout is parsed once; every message's values are still checked.
+    layout, data = mc.encode_model(model)
+    mc.decode_model(as_message(layout, data))
+    for what, match in (('nan', 'non-finite'), ('version', 'format version')):
+        with pytest.raises(InputError, match=match):
+            mc.decode_model(_corrupt(layout, data, what))
+    changed = data.copy()
+    x_range = next(d for d in layout if d.label.startswith('x_range'))
+    changed[x_range.stride] -= 1.0   # another d_min of ng: a new normalizer, not the cached one
+    back = mc.decode_model(as_message(layout, changed))
+    assert not np.array_equal(back.normalizer.d_min, model.normalizer.d_min)

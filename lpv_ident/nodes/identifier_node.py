@@ -73,8 +73,7 @@ class IdentifierNode(Node):
         self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample,
                                                    sample_sub_qos(durability))
         self.diag_timer = self.create_timer(float(period), self.publish_diagnostics)
-        self._labels = None
-        self._layout = None
+        self._model_msg, self._layout = Float64MultiArray(), None
         self._rejected_seen = 0
         self._since_save = 0
         restored = self.stage.identifier.model
@@ -83,7 +82,8 @@ class IdentifierNode(Node):
             k = restored.k - self.stage.k_offset
             self.model_pub.publish(self._model_message(replace(restored, k=k)))
         config = self.stage.identifier.config
-        self._prior_names = [SAMPLE_INDEX, *config.state_names, *config.output_names]
+        self._prior_msg = JointState(
+            name=[SAMPLE_INDEX, *config.state_names, *config.output_names])
 
     def _declare_config(self) -> IdentifierConfig:
         defaults = IdentifierConfig().to_dict()
@@ -112,9 +112,8 @@ class IdentifierNode(Node):
             self.model_pub.publish(self._model_message(out.model))
         result = out.result
         if self.publish_prior and result.error_pct is not None:
-            prior = JointState()
+            prior = self._prior_msg
             prior.header.stamp = msg.header.stamp
-            prior.name = self._prior_names
             prior.position = float_array([float(out.sample.k), *result.error_pct])
             self.prior_pub.publish(prior)
         if self.state_file and self.save_every:
@@ -124,14 +123,14 @@ class IdentifierNode(Node):
                 self.stage.save(self.state_file)
 
     def _model_message(self, model) -> Float64MultiArray:
+        # One message reused: publish() serializes at once; the layout changes only with the
+        # signal names, so its MultiArrayDimension objects are rebuilt only then.
         layout, data = encode_model(model)
-        labels = [(d.label, d.size, d.stride) for d in layout]
-        msg = Float64MultiArray()
-        if labels != self._labels:
-            self._labels = labels
-            self._layout = [MultiArrayDimension(label=lb, size=sz, stride=st)
-                            for lb, sz, st in labels]
-        msg.layout.dim = self._layout
+        msg = self._model_msg
+        if layout != self._layout:
+            self._layout = layout
+            msg.layout.dim = [MultiArrayDimension(label=d.label, size=d.size, stride=d.stride)
+                              for d in layout]
         msg.data = float_array(data)
         return msg
 

@@ -66,6 +66,7 @@ class PredictorNode(Node):
         self._forecast_msg.points = [JointTrajectoryPoint(time_from_start=self._duration(j))
                                      for j in range(1, horizon + 1)]
         self._error_msg = JointState()
+        self._forecast_names = self._error_names = None
 
     def _duration(self, steps: int) -> Duration:
         ns = int(round(steps * self.sample_period_s * 1e9))
@@ -96,14 +97,18 @@ class PredictorNode(Node):
         for record in forecasts:
             msg = self._forecast_msg
             set_stamp(msg.header.stamp, record.stamp_ns)
-            msg.joint_names = list(record.names)
+            if record.names != self._forecast_names:
+                self._forecast_names = record.names
+                msg.joint_names = list(record.names)
             for j, point in enumerate(msg.points, start=1):
                 point.positions = float_array(record.forecast.y[j])
             self.forecast_pub.publish(msg)
         for error in errors:
             msg = self._error_msg
             set_stamp(msg.header.stamp, error.stamp_ns)
-            msg.name = [SAMPLE_INDEX, 'horizon', *error.names]
+            if error.names != self._error_names:
+                self._error_names = error.names
+                msg.name = [SAMPLE_INDEX, 'horizon', *error.names]
             msg.position = float_array([float(error.k), float(error.horizon), *error.error_pct])
             self.error_pub.publish(msg)
 
