@@ -163,16 +163,22 @@ def make_executor(kind: Optional[str] = None, context=None) -> Executor:
 
     ``events`` (the default) is rclpy's EventsExecutor (``rclpy.experimental``, in Jazzy since
     rclpy 7.1.4): its event queue lives in C++ and costs about a third of the
-    SingleThreadedExecutor's CPU per received message here (bench/bench_executor.py).
-    ``single`` is the classic SingleThreadedExecutor. ``kind`` defaults to the
-    ``LPV_IDENT_EXECUTOR`` environment variable; an unknown name raises ValueError.
+    SingleThreadedExecutor's CPU per received message here (bench/bench_pipeline.py compares
+    the two). ``single`` is the classic SingleThreadedExecutor (also the fallback when rclpy
+    has no EventsExecutor). ``kind`` defaults to the ``LPV_IDENT_EXECUTOR`` environment
+    variable; an unknown name raises ValueError.
     """
     kind = kind or os.environ.get(EXECUTOR_ENV) or 'events'
     if kind not in EXECUTORS:
         raise ValueError(f'{EXECUTOR_ENV}={kind!r}: must be one of {list(EXECUTORS)}')
     if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:   # rclpy older than Jazzy's 7.1.4
+            rclpy.logging.get_logger('lpv_ident').warning(
+                'rclpy has no EventsExecutor; using the SingleThreadedExecutor')
+        else:
+            return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
 
 
