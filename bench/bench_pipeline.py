@@ -191,7 +191,7 @@ def run_rate(rate_hz: float, seconds: float, domain: int, executor_kind: str) ->
             'model_p99': float(np.percentile(model_lat, 99)) if ks else float('nan'),
             'hop_p50': float(np.percentile(hop_lat, 50)) if hop_lat.size else float('nan'),
             'hop_p99': float(np.percentile(hop_lat, 99)) if hop_lat.size else float('nan'),
-            'cpu_us': cpu_us}
+            'cpu_us': cpu_us, 'k': np.array(ks), 'model_lat_ms': model_lat}
 
 
 def row(kind: str, r: dict) -> str:
@@ -208,6 +208,9 @@ def main(argv=None) -> int:
     parser.add_argument('--rates', type=float, nargs='+', default=[250, 500, 1000, 2000])
     parser.add_argument('--seconds', type=float, default=3.0, help='wall seconds per rate')
     parser.add_argument('--domain-id', type=int, default=1 + os.getpid() % 200)
+    parser.add_argument('--dump', default='', help='write k, latency (ms) per run to this dir')
+    parser.add_argument('--executors', nargs='+', default=['single', 'events'],
+                        choices=('single', 'events'))
     args = parser.parse_args(argv)
     print('lost = identifier samples / predictor models / samples here / models here; '
           'CPU us per sample = simulator/identifier/predictor/probe')
@@ -216,10 +219,15 @@ def main(argv=None) -> int:
     best = {}
     for rate in args.rates:
         results = {kind: run_rate(rate, args.seconds, args.domain_id, kind)
-                   for kind in ('single', 'events')}
+                   for kind in args.executors}
         for kind, r in results.items():
+            if args.dump:
+                Path(args.dump).mkdir(parents=True, exist_ok=True)
+                np.savetxt(Path(args.dump) / f'latency_{rate:g}hz_{kind}.csv',
+                           np.column_stack([r['k'], r['model_lat_ms']]), delimiter=',',
+                           header='k,sample_to_model_ms', fmt=['%d', '%.4f'])
             line = row(kind, r)
-            if kind == 'events':
+            if kind == 'events' and 'single' in results:
                 ev, si = r, results['single']
                 cpu_ratio = ((ev['cpu_us']['identifier'] + ev['cpu_us']['predictor'])
                              / (si['cpu_us']['identifier'] + si['cpu_us']['predictor']))

@@ -20,6 +20,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from lpv_ident.lpv_model import LPVModel
 from lpv_ident.mlos_elm import MLOSELM, StepResult
+from lpv_ident.normalization import Normalizer
 from lpv_ident.prediction import Forecast, predict, relative_error_pct
 from lpv_ident.sample_codec import decode_sample, DecodedSample, SampleError, SequenceGuard
 from lpv_ident.validation import InputError
@@ -222,6 +223,19 @@ class PredictorStage:
         self.n_unusable = 0
         self._floor: Optional[int] = None
         self.stats: Optional[ErrorStats] = None
+
+    def warm_up(self) -> None:
+        """
+        Run one throwaway forecast, so that the first real model does not wait for the
+        compiled propagation kernel to load (tens of ms from numba's cache, seconds to build).
+        """
+        names = ('x0', 'x1', 'u0', 'o0')
+        model = LPVModel(k=0, t_s=0.0, alpha=0.0, alpha_norm=0.0, A=0.5 * np.eye(2),
+                         B=np.ones((2, 1)), C=np.ones((3, 2)), D=np.zeros((3, 1)),
+                         state_names=names[:2], input_names=names[2:3],
+                         output_names=names[3:], normalizer=Normalizer(names, -np.ones(4),
+                                                                       np.ones(4)))
+        predict(model, np.zeros(2), self.horizon, u0=np.zeros(1))
 
     def _reset(self) -> None:
         self.samples.clear()

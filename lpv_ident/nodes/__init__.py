@@ -7,6 +7,7 @@ module's ``main`` calls.
 """
 
 import array
+import gc
 import os
 import sys
 from typing import Callable, Optional, Sequence
@@ -187,7 +188,8 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> None:
     Run one node in the Jazzy ``main()`` shape; an invalid parameter exits with status 2.
 
     ``rclpy.init`` (which also installs the SIGINT/SIGTERM handlers), build the node before
-    ``try``, spin on :func:`make_executor` (the kind the node class names in ``EXECUTOR``, if
+    ``try``, freeze the start-up objects out of the garbage collector, spin on
+    :func:`make_executor` (the kind the node class names in ``EXECUTOR``, if
     any, else the environment's) until shutdown (Ctrl-C, SIGTERM) or until the node
     sets ``exit_requested``, and always destroy the node and shut down. The loop is made of
     ``spin_once`` calls because the EventsExecutor's ``spin()`` does not return on SIGINT.
@@ -201,6 +203,11 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> None:
         rclpy.logging.get_logger(node_class.NODE_NAME).fatal(f'{what}: {exc}')
         rclpy.try_shutdown()
         sys.exit(2)
+    # A full garbage collection scans every object made at import and start-up (rclpy, numpy,
+    # numba: 10-30 ms here), a stall that queues 10-30 samples at 1 kHz. Freezing them keeps
+    # collections to the objects made while running.
+    gc.collect()
+    gc.freeze()
     try:
         executor.add_node(node)
         while rclpy.ok() and not getattr(node, 'exit_requested', False):

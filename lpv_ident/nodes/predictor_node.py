@@ -50,6 +50,7 @@ class PredictorNode(Node):
         period = declare(self, 'diagnostics_period_s', 1.0,
                          'Period of the diagnostics message (s)', positive, dynamic=True)
         self.stage = PredictorStage(horizon=horizon, window=window)
+        self.stage.warm_up()
         self.n_bad_models = 0
         self.n_bad_samples = 0
         self.last_error = ''
