@@ -226,8 +226,10 @@ class PredictorStage:
 
     def warm_up(self) -> None:
         """
-        Run one throwaway forecast, so that the first real model does not wait for the
-        compiled propagation kernel to load (tens of ms from numba's cache, seconds to build).
+        Run one throwaway forecast before the first real model.
+
+        The compiled propagation kernel loads on its first call (a few hundred ms from
+        numba's cache, seconds to build); a node should not stall on it mid-stream.
         """
         names = ('x0', 'x1', 'u0', 'o0')
         model = LPVModel(k=0, t_s=0.0, alpha=0.0, alpha_norm=0.0, A=0.5 * np.eye(2),
