@@ -57,6 +57,8 @@ class LPVModel:
     input_names: Tuple[str, ...]
     output_names: Tuple[str, ...]
     normalizer: Normalizer
+    #: Signal that alpha is (a state or input name, Remark 2); '' when the maker did not say.
+    scheduling_name: str = ''
 
     @property
     def y_names(self) -> Tuple[str, ...]:

@@ -244,7 +244,7 @@ class MLOSELM:
                         C=out[ofs[5]:ofs[6]].reshape(n_out, nx),
                         D=out[ofs[6]:ofs[7]].reshape(n_out, nu), state_names=cfg.state_names,
                         input_names=cfg.input_names, output_names=cfg.output_names,
-                        normalizer=self.normalizer)
+                        normalizer=self.normalizer, scheduling_name=cfg.scheduling_name)
 
     # ---------------------------------------------------------------------------- reference
     def _sample_step_reference(self, raw: np.ndarray, train: bool):

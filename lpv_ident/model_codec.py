@@ -102,7 +102,7 @@ _SCHEDULING_CACHE: Dict[tuple, int] = {}
 def _scheduling_index(model: LPVModel) -> int:
     """Index in the normalizer of the scheduling signal (named, or the one matching alpha_norm)."""
     norm = model.normalizer
-    name = getattr(model, 'scheduling_name', None)
+    name = model.scheduling_name
     if name in norm.names:
         return norm.names.index(name)
     key = (norm.names, norm.d_min.tobytes(), norm.d_max.tobytes())
@@ -184,6 +184,7 @@ class _DecodePlan(NamedTuple):
     inputs: Tuple[str, ...]
     outputs: Tuple[str, ...]
     ranges: Optional[slice]   # x_range, u_range, o_range when they follow each other
+    scheduling: str           # the signal named in the alpha label ('' when none)
 
 
 _PLAN_CACHE: Dict[tuple, _DecodePlan] = {}
@@ -217,7 +218,8 @@ def _decode_plan(dims) -> _DecodePlan:
                    and o_range.offset == u_range.offset + u_range.size)
     plan = _DecodePlan(sections, sum(sec.size for sec in sections.values()), states, inputs,
                        outputs, slice(x_range.offset, o_range.offset + o_range.size)
-                       if consecutive else None)
+                       if consecutive else None,
+                       sections['alpha'].signals[0] if sections['alpha'].signals else '')
     if len(_PLAN_CACHE) > 64:
         _PLAN_CACHE.clear()
     _PLAN_CACHE[key] = plan
@@ -274,7 +276,8 @@ def decode_model(msg, allow_non_finite: bool = False) -> LPVModel:
     return LPVModel(k=int(k), t_s=get('t_s'), alpha=get('alpha'), alpha_norm=get('alpha_norm'),
                     A=get('A').copy(), B=get('B').copy(), C=get('C').copy(), D=get('D').copy(),
                     state_names=plan.states, input_names=plan.inputs,
-                    output_names=plan.outputs, normalizer=normalizer)
+                    output_names=plan.outputs, normalizer=normalizer,
+                    scheduling_name=plan.scheduling)
 
 
 def index_table(model: LPVModel) -> List[Tuple[str, int, int]]:

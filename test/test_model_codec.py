@@ -37,6 +37,7 @@ def test_round_trip_is_bit_exact(model):
     assert back.state_names == ('ng_pct', 'np_pct')
     assert back.input_names == ('wf_kgps',)
     assert back.output_names == ('p3_kpa', 't44_k')
+    assert model.scheduling_name == back.scheduling_name == 'ng_pct'
     np.testing.assert_array_equal(back.normalizer.d_min, model.normalizer.d_min)
     np.testing.assert_array_equal(back.normalizer.d_max, model.normalizer.d_max)
 
