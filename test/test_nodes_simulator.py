@@ -101,3 +101,26 @@ def test_simulator_parameter_validation_names_the_parameter():
         assert 'altitude_m' in proc.output and 'invalid parameter' in proc.output
     finally:
         proc.close()
+
+
+def test_nodes_run_on_simulated_time_from_the_clock_topic(tmp_path):
+    # 6 s of flight at 10x real time with /clock: the identifier (use_sim_time) stamps and times
+    # its diagnostics on simulated time, every 0.5 s of it, not on the wall clock.
+    s = Suite(tmp_path, start_predictor=False, identifier_args=[
+        '-p', 'use_sim_time:=true', '-p', 'diagnostics_period_s:=0.5'])
+    try:
+        s.wait_ready(1)
+        sim = s.start('engine_simulator_node', SIM_ARGS + [
+            '-p', 'duration_s:=6.0', '-p', 'wait_for_subscribers:=1',
+            '-p', 'publish_clock:=true'])
+        s.probe.spin_until(lambda: len(s.models) == 300, what='a model for every sample',
+                           timeout=60)
+        assert sim.stop() == 0, sim.output
+    finally:
+        s.close()
+    stamps = [a.header.stamp.sec + 1e-9 * a.header.stamp.nanosec for a in s.diagnostics
+              if a.status[0].name.endswith('identifier')]
+    on_sim_time = [t for t in stamps if 0.0 < t <= 6.0]
+    assert len(on_sim_time) >= 8, stamps             # ~12 in 0.6 s of wall time
+    assert on_sim_time == sorted(on_sim_time)
+    assert all(t < 1e6 for t in stamps), stamps         # never a wall-clock stamp
