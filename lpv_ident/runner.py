@@ -325,8 +325,9 @@ class Suite:
         for node in reversed(self.nodes):
             self.executor.remove_node(node)
             node.destroy_node()
-        self.executor.shutdown()
+        self.executor.remove_node(self.monitor)
         self.monitor.destroy_node()
+        self.executor.shutdown()
         rclpy.try_shutdown(context=self.context)
         Path(self._tmp.name).unlink(missing_ok=True)
         return codes

@@ -147,6 +147,7 @@ class Probe:
 
     def close(self) -> None:
         """Destroy the node and shut the private context down."""
-        self.executor.shutdown()
+        self.executor.remove_node(self.node)
         self.node.destroy_node()
+        self.executor.shutdown()
         rclpy.try_shutdown(context=self.context)

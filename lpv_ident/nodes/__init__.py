@@ -215,6 +215,9 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
+        # Node first, executor last: shutting the executor down first crashed the recorder
+        # (SIGSEGV) now and then while it closed its bag.
+        executor.remove_node(node)
         node.destroy_node()
+        executor.shutdown()
         rclpy.try_shutdown()
