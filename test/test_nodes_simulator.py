@@ -124,3 +124,42 @@ def test_nodes_run_on_simulated_time_from_the_clock_topic(tmp_path):
     assert len(on_sim_time) >= 8, stamps             # ~12 in 0.6 s of wall time
     assert on_sim_time == sorted(on_sim_time)
     assert all(t < 1e6 for t in stamps), stamps         # never a wall-clock stamp
+
+
+def test_simulator_mode_changes_at_run_time_through_the_parameter_service(tmp_path):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    def string_parameter(name, value):
+        return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                         string_value=value))
+
+    s = Suite(tmp_path, start_predictor=False)
+    try:
+        s.wait_ready(1)
+        sim = s.start('engine_simulator_node', [
+            '--params-file', 'config/engine_simulator.yaml', '-p', 'speed_up:=1.0',
+            '-p', 'duration_s:=60.0', '-p', 'wait_for_subscribers:=1',
+            '-p', 'diagnostics_period_s:=0.2', '-p', 'fuel_command_timeout_s:=1000.0'])
+        client = s.probe.node.create_client(SetParameters, '/engine_simulator/set_parameters')
+        s.probe.spin_until(lambda: client.service_is_ready(), what='the parameter service')
+
+        def set_parameter(parameter):
+            future = client.call_async(SetParameters.Request(parameters=[parameter]))
+            s.probe.spin_until(future.done, what=f'set {parameter.name}')
+            return future.result().results[0]
+        assert set_parameter(string_parameter('mode', 'external')).successful
+        refused = set_parameter(string_parameter('mode', 'fast'))
+        assert not refused.successful and 'fast' in refused.reason
+        fixed = set_parameter(string_parameter('scenario', 'hover'))
+        assert not fixed.successful and 'fixed at start' in fixed.reason
+
+        def mode_is(mode):
+            diag = s.diagnostics_of('engine_simulator')
+            return diag is not None and diag['mode'] == mode
+        s.probe.spin_until(lambda: mode_is('external'), what='mode external in diagnostics')
+        assert set_parameter(string_parameter('mode', 'governor')).successful
+        s.probe.spin_until(lambda: mode_is('governor'), what='mode governor in diagnostics')
+        assert sim.stop() == 0, sim.output
+    finally:
+        s.close()
