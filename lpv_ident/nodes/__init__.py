@@ -183,6 +183,13 @@ def make_executor(kind: Optional[str] = None, context=None) -> Executor:
     return SingleThreadedExecutor(context=context)
 
 
+def _refuse_to_start(node_class, what: str, exc: Exception) -> None:
+    """Log why the node cannot start, shut rclpy down and exit with status 2."""
+    rclpy.logging.get_logger(node_class.NODE_NAME).fatal(f'{what}: {exc}')
+    rclpy.try_shutdown()
+    sys.exit(2)
+
+
 def run(node_class, args: Optional[Sequence[str]] = None) -> None:
     """
     Run one node in the Jazzy ``main()`` shape; an invalid parameter exits with status 2.
@@ -197,12 +204,12 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> None:
     rclpy.init(args=args)
     try:
         executor = make_executor(getattr(node_class, 'EXECUTOR', None))
+    except ValueError as exc:
+        _refuse_to_start(node_class, 'invalid setting', exc)
+    try:
         node = node_class()
-    except (ParameterError, ValueError) as exc:
-        what = 'invalid parameter' if isinstance(exc, ParameterError) else 'invalid setting'
-        rclpy.logging.get_logger(node_class.NODE_NAME).fatal(f'{what}: {exc}')
-        rclpy.try_shutdown()
-        sys.exit(2)
+    except ParameterError as exc:
+        _refuse_to_start(node_class, 'invalid parameter', exc)
     # A full garbage collection scans every object made at import and start-up (rclpy, numpy,
     # numba: 10-30 ms here), a stall that queues 10-30 samples at 1 kHz. Freezing them keeps
     # collections to the objects made while running.
