@@ -42,7 +42,7 @@ from lpv_ident.model_codec import parse_layout  # noqa: E402,I100,I202
 from lpv_ident.nodes import EXECUTOR_ENV  # noqa: E402
 from lpv_ident.runner import stop_process  # noqa: E402
 
-POLL_S = 0.0005
+POLL_S = 0.002
 QOS_TL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
