@@ -249,9 +249,13 @@ def decode_model(msg, allow_non_finite: bool = False) -> LPVModel:
     layout = msg.layout
     if int(getattr(layout, 'data_offset', 0)) != 0:
         raise InputError(f'layout.data_offset must be 0, got {layout.data_offset}')
-    plan = _decode_plan(layout.dim)
+    return _model_from(_decode_plan(layout.dim), np.asarray(msg.data, dtype=np.float64),
+                       allow_non_finite)
+
+
+def _model_from(plan: _DecodePlan, data: np.ndarray, allow_non_finite: bool) -> LPVModel:
+    """Check the values of one message against its layout's plan and build the model."""
     sections = plan.sections
-    data = np.asarray(msg.data, dtype=np.float64)
     if data.ndim != 1 or data.size != plan.total:
         raise InputError(f'model data has {data.size} values, layout describes {plan.total}')
     if not allow_non_finite and not np.isfinite(data).all():
@@ -278,6 +282,75 @@ def decode_model(msg, allow_non_finite: bool = False) -> LPVModel:
                     state_names=plan.states, input_names=plan.inputs,
                     output_names=plan.outputs, normalizer=normalizer,
                     scheduling_name=plan.scheduling)
+
+
+class SerializedModelDecoder:
+    """
+    Decode model messages straight from their serialized (CDR) bytes.
+
+    For a subscription with ``raw=True``: converting the 18 layout dimensions of every message
+    into Python objects costs more than the rest of the decoding. The layout part of the bytes
+    is the same from one message to the next, so it is parsed (and checked) once and every
+    further message with the same leading bytes costs a comparison and a ``frombuffer`` of the
+    values. Little-endian plain CDR (what rmw_fastrtps sends) only; anything else, or a
+    truncated or malformed payload, raises :class:`InputError`.
+    """
+
+    def __init__(self):
+        self._prefix = b''
+        self._plan: Optional[_DecodePlan] = None
+        self._count = 0
+
+    def decode(self, raw: bytes, allow_non_finite: bool = False) -> LPVModel:
+        """Return the :class:`LPVModel` of one serialized std_msgs/Float64MultiArray."""
+        raw = bytes(raw)
+        if self._plan is None or not raw.startswith(self._prefix):
+            dims, data_offset, data_start, count = _parse_cdr_multi_array(raw)
+            if data_offset != 0:
+                raise InputError(f'layout.data_offset must be 0, got {data_offset}')
+            self._plan = None
+            plan = _decode_plan(dims)
+            self._prefix, self._plan, self._count = raw[:data_start], plan, count
+        if len(raw) < len(self._prefix) + 8 * self._count:
+            raise InputError('serialized model message is truncated')
+        data = np.frombuffer(raw, dtype=np.float64, count=self._count, offset=len(self._prefix))
+        return _model_from(self._plan, data, allow_non_finite)
+
+
+def _parse_cdr_multi_array(raw: bytes) -> Tuple[List[Dimension], int, int, int]:
+    """
+    Parse a serialized Float64MultiArray up to its values (plain CDR, little endian).
+
+    Return ``(dims, data_offset, data_start, count)``: the layout, where the ``count`` float64
+    values begin in ``raw``. Alignment is relative to the end of the 4-byte encapsulation header.
+    """
+    if raw[:2] != b'\x00\x01':
+        raise InputError(f'serialized model: encapsulation {raw[:2].hex()} is not little-'
+                         f'endian CDR (0001)')
+    pos = 4
+
+    def take_u32():
+        nonlocal pos
+        pos = 4 + (pos - 4 + 3) // 4 * 4
+        if pos + 4 > len(raw):
+            raise InputError('serialized model message is truncated')
+        value = int.from_bytes(raw[pos:pos + 4], 'little')
+        pos += 4
+        return value
+
+    dims = []
+    for _ in range(take_u32()):
+        length = take_u32()
+        if length < 1 or pos + length > len(raw) or raw[pos + length - 1] != 0:
+            raise InputError('serialized model message has a malformed dimension label')
+        label = raw[pos:pos + length - 1].decode('utf-8', errors='replace')
+        pos += length
+        dims.append(Dimension(label, take_u32(), take_u32()))
+    data_offset = take_u32()
+    count = take_u32()
+    if count:
+        pos = 4 + (pos - 4 + 7) // 8 * 8
+    return dims, data_offset, pos, count
 
 
 def index_table(model: LPVModel) -> List[Tuple[str, int, int]]:

@@ -167,3 +167,70 @@ def test_a_cached_layout_still_rejects_bad_values(model):
     changed[x_range.stride] -= 1.0   # another d_min of ng: a new normalizer, not the cached one
     back = mc.decode_model(as_message(layout, changed))
     assert not np.array_equal(back.normalizer.d_min, model.normalizer.d_min)
+
+
+def serialized(layout, data):
+    """Return the CDR bytes rclpy sends for this layout and data."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=d.label, size=d.size, stride=d.stride)
+                      for d in layout]
+    msg.data = [float(v) for v in data]
+    return serialize_message(msg)
+
+
+def assert_same_model(a, b):
+    assert (a.k, a.t_s, a.alpha, a.alpha_norm, a.scheduling_name) == (
+        b.k, b.t_s, b.alpha, b.alpha_norm, b.scheduling_name)
+    for name in 'ABCD':
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    np.testing.assert_array_equal(a.normalizer.d_min, b.normalizer.d_min)
+    np.testing.assert_array_equal(a.normalizer.d_max, b.normalizer.d_max)
+    assert (a.state_names, a.input_names, a.output_names) == (
+        b.state_names, b.input_names, b.output_names)
+
+
+def test_serialized_decoder_matches_the_message_decoder_and_reuses_the_layout(model):
+    layout, data = mc.encode_model(model)
+    decoder = mc.SerializedModelDecoder()
+    assert_same_model(decoder.decode(serialized(layout, data)), model)
+    later = data.copy()
+    later[1] += 7.0                    # k
+    later[5:9] *= 0.5                  # A
+    expected = mc.decode_model(as_message(layout, later))
+    assert_same_model(decoder.decode(serialized(layout, later)), expected)
+    # A layout without the physical sections: parsed anew, still right.
+    short = layout[:-6]
+    short_data = data[:sum(d.size for d in short)]
+    assert_same_model(decoder.decode(serialized(short, short_data)),
+                      mc.decode_model(as_message(short, short_data)))
+    assert_same_model(decoder.decode(serialized(layout, data)), model)
+
+
+@pytest.mark.parametrize('what, match', [
+    ('nan', 'non-finite'),
+    ('version', 'format version 2'),
+    ('shape', 'signal names need'),
+    ('truncated', 'truncated'),
+    ('big_endian', 'little-endian'),
+    ('garbage', 'truncated|malformed'),
+])
+def test_serialized_decoder_rejects_bad_payloads(model, what, match):
+    layout, data = mc.encode_model(model)
+    decoder = mc.SerializedModelDecoder()
+    decoder.decode(serialized(layout, data))     # the layout is cached now
+    if what in ('nan', 'version', 'shape'):
+        raw = serialized(*_fields(_corrupt(layout, data, what)))
+    else:
+        raw = serialized(layout, data)
+        raw = {'truncated': raw[:-9], 'big_endian': b'\x00\x00' + raw[2:],
+               'garbage': raw[:4] + b'\xff' * 12}[what]
+    with pytest.raises(InputError, match=match):
+        decoder.decode(raw)
+    assert_same_model(decoder.decode(serialized(layout, data)), model)   # still works
+
+
+def _fields(msg):
+    dims = [mc.Dimension(d.label, d.size, d.stride) for d in msg.layout.dim]
+    return dims, msg.data

@@ -9,14 +9,15 @@ from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident import model_codec
 from lpv_ident.config import IdentifierConfig
 from lpv_ident.mlos_elm import MLOSELM
-from lpv_ident.nodes import EXECUTOR_ENV, MODEL_SUB_QOS, SAMPLE_PUB_QOS, STREAM_QOS
+from lpv_ident.nodes import (EXECUTOR_ENV, MODEL_PUB_QOS, MODEL_SUB_QOS, SAMPLE_PUB_QOS,
+                             STREAM_QOS)
 from lpv_ident.prediction import predict, relative_error_pct
 from lpv_ident.sample_codec import encode_sample
 import numpy as np
 import pytest
 from ros_helpers import engine_like_rows, NodeProcess, private_domain_id, Probe, ROW_NAMES
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
 pytestmark = pytest.mark.ros
@@ -258,6 +259,32 @@ def test_invalid_parameter_stops_the_node_naming_it(module, args, name):
         assert name in proc.output and 'invalid parameter' in proc.output
     finally:
         proc.close()
+
+
+def test_predictor_rejects_and_counts_malformed_models(suite):
+    s = suite()
+    model_pub = s.probe.node.create_publisher(Float64MultiArray, 'model', MODEL_PUB_QOS)
+    s.probe.wait_subscribers(model_pub, 2)     # the predictor and the probe itself
+    rows = engine_like_rows(60, seed=5)
+    models, _ = offline_run(rows)
+    layout, data = model_codec.encode_model(models[max(models)])
+
+    def message(dims, values):
+        msg = Float64MultiArray(data=[float(v) for v in values])
+        msg.layout.dim = [MultiArrayDimension(label=d.label, size=d.size, stride=d.stride)
+                          for d in dims]
+        return msg
+    with_nan = data.copy()
+    with_nan[6] = np.nan
+    bad_label = list(layout)
+    bad_label[5] = bad_label[5]._replace(label='A[2x2]')
+    for msg in (message(layout, with_nan), message(bad_label, data), message(layout, data)):
+        model_pub.publish(msg)
+
+    def counted():
+        diag = s.diagnostics_of('predictor')
+        return diag is not None and diag['models_rejected'] == '2' and diag['models'] == '1'
+    s.probe.spin_until(counted, what='2 models rejected and 1 taken by the predictor')
 
 
 def test_an_unknown_executor_stops_the_node_naming_it():

@@ -13,7 +13,7 @@ to the Eq. 20 prediction) and ``diagnostics``. The numerics live in
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from lpv_ident.model_codec import decode_model
+from lpv_ident.model_codec import SerializedModelDecoder
 from lpv_ident.nodes import (declare, declare_sample_durability, diagnostic_array, float_array,
                              MODEL_SUB_QOS, positive, run, sample_sub_qos, set_stamp, stamp_ns,
                              STREAM_QOS)
@@ -57,8 +57,10 @@ class PredictorNode(Node):
         self.forecast_pub = self.create_publisher(JointTrajectory, 'forecast', STREAM_QOS)
         self.error_pub = self.create_publisher(JointState, 'forecast_error', STREAM_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        # Models arrive serialized (raw=True): their layout bytes are parsed once.
+        self.model_decoder = SerializedModelDecoder()
         self.model_sub = self.create_subscription(Float64MultiArray, 'model', self.on_model,
-                                                  MODEL_SUB_QOS)
+                                                  MODEL_SUB_QOS, raw=True)
         self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample,
                                                    sample_sub_qos(durability))
         self.diag_timer = self.create_timer(float(period), self.publish_diagnostics)
@@ -73,10 +75,10 @@ class PredictorNode(Node):
         ns = int(round(steps * self.sample_period_s * 1e9))
         return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
-    def on_model(self, msg: Float64MultiArray) -> None:
-        """Decode the model and forecast when its sample is known."""
+    def on_model(self, raw: bytes) -> None:
+        """Decode the serialized model and forecast when its sample is known."""
         try:
-            model = decode_model(msg)
+            model = self.model_decoder.decode(raw)
         except InputError as exc:
             self.n_bad_models += 1
             self.last_error = f'model rejected: {exc}'
