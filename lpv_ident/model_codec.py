@@ -199,7 +199,7 @@ def _decode_plan(dims) -> _DecodePlan:
     plan = _PLAN_CACHE.get(key)
     if plan is not None:
         return plan
-    sections = {s.name: s for s in parse_layout(dims)}
+    sections = {s.name: s for s in _parse_layout(dims)}
     missing = [name for name in _REQUIRED if name not in sections]
     if missing:
         raise InputError(f'model message lacks sections {missing}')
