@@ -21,10 +21,10 @@ $(STAMP): requirements.txt requirements-dev.txt
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(PY) -m lpv_ident.runner
+	$(PY) -m lpv_ident.ros.runner
 
 offline: $(STAMP)
-	$(PY) -m lpv_ident.offline
+	$(PY) -m lpv_ident.evaluation.offline
 
 test: $(STAMP)
 	$(PY) -m pytest

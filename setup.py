@@ -8,16 +8,16 @@ PACKAGE = 'lpv_ident'
 
 # Executables installed into lib/lpv_ident (setup.cfg), so that `ros2 run lpv_ident <name>` works.
 CONSOLE_SCRIPTS = [
-    'engine_simulator = lpv_ident.nodes.engine_simulator_node:main',
-    'identifier = lpv_ident.nodes.identifier_node:main',
-    'predictor = lpv_ident.nodes.predictor_node:main',
-    'recorder = lpv_ident.nodes.recorder_node:main',
-    'mpc_controller = lpv_ident.nodes.mpc_controller_node:main',
-    'run_pipeline = lpv_ident.runner:main',
-    'replay_bag = lpv_ident.replay:main',
-    'identify_offline = lpv_ident.offline:main',
+    'engine_simulator = lpv_ident.ros.nodes.engine_simulator_node:main',
+    'identifier = lpv_ident.ros.nodes.identifier_node:main',
+    'predictor = lpv_ident.ros.nodes.predictor_node:main',
+    'recorder = lpv_ident.ros.nodes.recorder_node:main',
+    'mpc_controller = lpv_ident.ros.nodes.mpc_controller_node:main',
+    'run_pipeline = lpv_ident.ros.runner:main',
+    'replay_bag = lpv_ident.ros.replay:main',
+    'identify_offline = lpv_ident.evaluation.offline:main',
     'evaluate = lpv_ident.evaluation.cli:main',
-    'train_mpc_identifier = lpv_ident.mpc.closed_loop:main',
+    'train_mpc_identifier = lpv_ident.ros.mpc_training:main',
 ]
 
 setup(

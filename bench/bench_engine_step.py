@@ -20,6 +20,7 @@ import time
 
 from lpv_ident.engine import units as u
 from lpv_ident.engine.t700 import T700Engine, T700Params
+from lpv_ident.engine.trim import trim_engine
 from scipy.optimize import brentq
 
 SL = (288.15, 101.325, 101.325)
@@ -33,7 +34,7 @@ class Driver:
     def __init__(self, engine: T700Engine):
         self.engine = engine
         self.load0 = u.hp_to_kw(911.1)
-        self.wf0 = engine.trim(20900.0, self.load0, *SL).wf_kgps
+        self.wf0 = trim_engine(engine, 20900.0, self.load0, *SL).wf_kgps
         self.k = 0
 
     def chunk(self, n_steps: int) -> float:

@@ -14,8 +14,8 @@ import warnings
 REPO = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(REPO), str(REPO / 'test')]
 
-from lpv_ident.mlos_elm import MLOSELM  # noqa: E402
-from lpv_ident.prediction import predict  # noqa: E402
+from lpv_ident.identification.mlos_elm import MLOSELM  # noqa: E402
+from lpv_ident.identification.prediction import predict  # noqa: E402
 from lpv_plants import synthetic_config, TeacherPlant  # noqa: E402
 import numpy as np  # noqa: E402
 

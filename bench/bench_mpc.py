@@ -20,7 +20,7 @@ Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration
 import argparse
 import time
 
-from lpv_ident.mlos_elm import MLOSELM
+from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.mpc.closed_loop import identification_flight, identifier_config, run_loop
 from lpv_ident.mpc.ltv_mpc import MPCConfig
 import numpy as np

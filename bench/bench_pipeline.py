@@ -38,9 +38,9 @@ from std_msgs.msg import Float64MultiArray
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-from lpv_ident.model_codec import parse_layout  # noqa: E402,I100,I202
-from lpv_ident.nodes import EXECUTOR_ENV  # noqa: E402
-from lpv_ident.runner import stop_process  # noqa: E402
+from lpv_ident.ros.model_codec import parse_layout  # noqa: E402,I100,I202
+from lpv_ident.ros.node_main import EXECUTOR_ENV  # noqa: E402
+from lpv_ident.ros.runner import stop_process  # noqa: E402
 
 POLL_S = 0.002
 QOS_TL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -107,7 +107,7 @@ def start(module, domain, executor, args):
     """Start a node process on ``domain`` spinning on ``executor`` (events or single)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONPATH=str(REPO), **{EXECUTOR_ENV: executor})
-    cmd = [sys.executable, '-m', f'lpv_ident.nodes.{module}', '--ros-args', *args]
+    cmd = [sys.executable, '-m', f'lpv_ident.ros.nodes.{module}', '--ros-args', *args]
     return subprocess.Popen(cmd, env=env, cwd=str(REPO), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
 

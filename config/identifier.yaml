@@ -1,5 +1,5 @@
 # MLOS-ELM identifier parameters (ros2 run lpv_ident identifier --ros-args --params-file ...).
-# Also read by the offline tools through lpv_ident.config.IdentifierConfig.from_yaml.
+# Also read by the offline tools through lpv_ident.identification.config.IdentifierConfig.from_yaml.
 identifier:
   ros__parameters:
     # Signals: x = states, u = inputs, y = [x, outputs]; alpha = scheduling_name (paper Eq. 3).

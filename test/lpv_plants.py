@@ -1,7 +1,7 @@
 """Synthetic LPV plants with known matrices, shared by the identifier tests."""
 
-from lpv_ident.config import IdentifierConfig
-from lpv_ident.mlos_elm import MLOSELM
+from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.mlos_elm import MLOSELM
 import numpy as np
 
 # Physical ranges of the synthetic signals (states, input, outputs), chosen like an engine's.

@@ -2,7 +2,7 @@
 Test harness for the node suite: real node processes on a private ROS domain, and a probe node.
 
 - :func:`ros_env` gives the environment of a private domain on loopback only.
-- :class:`NodeProcess` starts ``python -m lpv_ident.nodes.<module>`` (no installation needed),
+- :class:`NodeProcess` starts ``python -m lpv_ident.ros.nodes.<module>`` (no installation needed),
   keeps its output in a file and stops it with SIGINT like Ctrl-C does.
 - :class:`Probe` is the test's own rclpy node in a private context on the same domain; it
   waits on conditions (matched publishers/subscriptions, message counts) by spinning, never by
@@ -49,9 +49,9 @@ _WARM = []
 def warm_core_cache() -> None:
     """Compile the identifier core's kernels once in this process (node processes reuse them)."""
     if not _WARM:
-        from lpv_ident.config import IdentifierConfig
-        from lpv_ident.mlos_elm import MLOSELM
-        from lpv_ident.pipeline import IdentifierStage
+        from lpv_ident.identification.config import IdentifierConfig
+        from lpv_ident.identification.mlos_elm import MLOSELM
+        from lpv_ident.ros.stages import IdentifierStage
         IdentifierStage(MLOSELM(IdentifierConfig())).warm_up()
         _WARM.append(True)
 
@@ -62,7 +62,7 @@ class NodeProcess:
     def __init__(self, module: str, domain_id: int, ros_args=(), extra_args=(),
                  env=None):
         warm_core_cache()
-        self.module = module if '.' in module else f'lpv_ident.nodes.{module}'
+        self.module = module if '.' in module else f'lpv_ident.ros.nodes.{module}'
         self._log = tempfile.NamedTemporaryFile(prefix=module.rsplit('.', 1)[-1] + '_',
                                                 suffix='.log', delete=False)
         cmd = [sys.executable, '-m', self.module, *extra_args, '--ros-args', *ros_args]

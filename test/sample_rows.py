@@ -1,6 +1,6 @@
 """Smooth, engine-like synthetic samples inside the identifier's configured ranges (no ROS)."""
 
-from lpv_ident.config import IdentifierConfig
+from lpv_ident.identification.config import IdentifierConfig
 import numpy as np
 
 ROW_NAMES = ('ng_pct', 'np_pct', 'wf_kgps', 'p3_kpa', 't44_k')

@@ -21,7 +21,7 @@ Eqs. 5 and 8 (pdf p.22).
 from dataclasses import dataclass
 import math
 
-from lpv_ident.validation import as_scalar
+from lpv_ident.utils.validation import as_scalar
 
 # ICAO Doc 7488/3 Table A / US Standard Atmosphere 1976 Table 4 (sea level, troposphere).
 T0_K = 288.15                      # sea-level temperature

@@ -43,7 +43,8 @@ from typing import Dict, List, Sequence, Tuple
 
 from lpv_ident.engine import units as u
 from lpv_ident.engine.maps import read_csv_table, Table1D
-from lpv_ident.validation import as_scalar, InputError
+from lpv_ident.engine.trim import trim_engine
+from lpv_ident.utils.validation import as_scalar, InputError
 
 SCHEDULE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'schedules')
 MODES = ('governor', 'open_loop')
@@ -190,7 +191,7 @@ def build_feed_forward(engine, powers_kw: Sequence[float] = FEED_FORWARD_POWERS_
     np_rpm = engine.params.np_design_rpm
     for p in powers_kw:
         try:
-            out = engine.trim(np_rpm, p, 288.15, 101.325, 101.325)
+            out = trim_engine(engine, np_rpm, p, 288.15, 101.325, 101.325)
         except InputError:      # beyond what the engine can deliver: leave the point out
             continue
         powers.append(p)

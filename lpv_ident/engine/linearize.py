@@ -15,7 +15,7 @@ from typing import Tuple
 
 from lpv_ident.engine.gas_path import TIGHT_REL_TOL
 from lpv_ident.engine.t700 import EngineOutputs, T700Engine
-from lpv_ident.validation import as_scalar
+from lpv_ident.utils.validation import as_scalar
 import numpy as np
 
 INPUT_NAMES = ('wf_kgps', 'load_power_kw')

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import os
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from lpv_ident.validation import InputError
+from lpv_ident.utils.validation import InputError
 
 DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'maps')
 

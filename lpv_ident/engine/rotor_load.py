@@ -62,7 +62,7 @@ import math
 from typing import Optional
 
 from lpv_ident.engine.atmosphere import G0_MPS2
-from lpv_ident.validation import as_scalar, InputError
+from lpv_ident.utils.validation import as_scalar, InputError
 
 NP_RATED_RPM = 20900.0           # TM-100991 Table A.1, 100 % power-turbine speed
 OMEGA_RESPONSES = ('fixed_collective', 'constant_thrust')

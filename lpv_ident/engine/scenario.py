@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Optional, Sequence, Tuple, Union
 
 from lpv_ident.engine.atmosphere import ALTITUDE_RANGE_M, SPEED_RANGE_MPS
-from lpv_ident.validation import as_array, as_scalar, check_keys, InputError
+from lpv_ident.utils.validation import as_array, as_scalar, check_keys, InputError
 import numpy as np
 import yaml
 

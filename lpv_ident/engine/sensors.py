@@ -17,7 +17,7 @@ so the same seed gives bit-identical noise whatever the block size.
 
 from typing import Sequence, Tuple
 
-from lpv_ident.validation import as_scalar
+from lpv_ident.utils.validation import as_scalar
 import numpy as np
 
 

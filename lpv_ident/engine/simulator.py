@@ -40,9 +40,10 @@ from lpv_ident.engine.rotor_load import OMEGA_RESPONSES, RotorLoad, RotorParamet
 from lpv_ident.engine.scenario import Scenario, TAU_RANGE_S, VehicleResponse
 from lpv_ident.engine.sensors import MeasurementNoise
 from lpv_ident.engine.t700 import T700Engine, T700Params
+from lpv_ident.engine.trim import trim_engine
 from lpv_ident.engine.units import K_PER_RANKINE, KPA_PER_PSI
-from lpv_ident.params_file import load_ros_parameters
-from lpv_ident.validation import as_scalar, check_keys, InputError
+from lpv_ident.utils.params_file import load_ros_parameters
+from lpv_ident.utils.validation import as_scalar, check_keys, InputError
 import numpy as np
 
 NODE_NAME = 'engine_simulator'
@@ -286,8 +287,8 @@ class EngineSimulator:
 
     def _engine_trim(self, state, load_kw: float):
         """Trim the engine at 100 % NP for a load per engine; errors name the condition."""
-        return self.engine.trim(self.engine.params.np_design_rpm, load_kw, state.t2_k,
-                                state.p2_kpa, state.ambient.p_amb_kpa)
+        return trim_engine(self.engine, self.engine.params.np_design_rpm, load_kw, state.t2_k,
+                           state.p2_kpa, state.ambient.p_amb_kpa)
 
     def _trim(self) -> Sample:
         """Vehicle-level trim at the scenario start; return sample 0."""

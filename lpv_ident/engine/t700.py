@@ -22,8 +22,9 @@ from typing import Optional, Tuple
 from lpv_ident.engine import units as u
 from lpv_ident.engine.gas_path import GasPath, GasPathPoint, TIGHT_REL_TOL, WarmStart
 from lpv_ident.engine.maps import ComponentMaps
-from lpv_ident.validation import as_scalar, InputError
+from lpv_ident.utils.validation import as_scalar, InputError
 import numpy as np
+from scipy.optimize import brentq
 
 RPM2 = (30.0 / math.pi) ** 2
 # hot-path unit factors as plain module constants
@@ -33,6 +34,8 @@ _PSI_PER_KPA = 1.0 / u.KPA_PER_PSI
 _FTLBFPS_PER_KW = 1e3 / u.NM_PER_FTLBF
 _SLUGFT2_PER_KGM2 = 1.0 / u.KGM2_PER_SLUGFT2
 _K_PER_R = u.K_PER_RANKINE
+#: Fuel-flow bracket of the gas-generator balance (kg/s): from near zero to above maximum fuel.
+WF_BRACKET_KGPS = (2e-4, 0.25)
 
 
 @dataclass
@@ -240,11 +243,34 @@ class T700Engine:
         # lag state dT/dt = (T41nhs - T)/tau2 (Eq. 50), in K
         return (ng_dot, np_dot, (pt.t41_no_sink_r * _K_PER_R - lag) / pt.tau2_s), pt
 
-    def _damping_power(self, np_rpm: float) -> float:
+    def damping_power(self, np_rpm: float) -> float:
         """Return the Eq. 41 PT damping loss Kdamp*(wp - wp_des)*wp, ft*lbf/s."""
         prm = self.params
         omega = np_rpm / u.RPM_PER_RAD_PER_S
         return prm.kdamp_ftlbf_s * (np_rpm - prm.np_design_rpm) / u.RPM_PER_RAD_PER_S * omega
+
+    def gg_residual(self, ng_rpm: float, wf_kgps: float, t2_k: float, p2_kpa: float,
+                    pamb_kpa: float) -> float:
+        """Return (GG power - compressor power)/compressor power at a steady point (Eq. 45)."""
+        pt = self.solve_point(ng_rpm, wf_kgps, t2_k, p2_kpa, pamb_kpa, None,
+                              rel_tol=TIGHT_REL_TOL)
+        return (pt.gg_power_ftlbfps - pt.compressor_power_ftlbfps) / pt.compressor_power_ftlbfps
+
+    def balance_fuel(self, ng_rpm: float, t2_k: float, p2_kpa: float, pamb_kpa: float) -> float:
+        """Return the fuel flow (kg/s) that holds the gas generator steady at ``ng_rpm``."""
+        lo, w_max = WF_BRACKET_KGPS
+        r_lo = self.gg_residual(ng_rpm, lo, t2_k, p2_kpa, pamb_kpa)
+        hi = 0.01
+        r_hi = self.gg_residual(ng_rpm, hi, t2_k, p2_kpa, pamb_kpa)
+        while r_lo * r_hi > 0.0 and hi < w_max:  # expand the upper bracket from 0.01 kg/s
+            lo, r_lo = hi, r_hi
+            hi = min(2.0 * hi, w_max)
+            r_hi = self.gg_residual(ng_rpm, hi, t2_k, p2_kpa, pamb_kpa)
+        if r_lo * r_hi > 0.0:
+            raise InputError(f'ng_rpm = {ng_rpm:g}: no fuel flow in [{lo:g}, {hi:g}] kg/s '
+                             'balances the gas generator at these inlet conditions')
+        return brentq(lambda w: self.gg_residual(ng_rpm, w, t2_k, p2_kpa, pamb_kpa),
+                      lo, hi, xtol=1e-12, rtol=1e-12)
 
     def outputs(self, pt: GasPathPoint, np_rpm: float, load_power_kw: float = 0.0,
                 xdot=(0.0, 0.0)) -> EngineOutputs:
@@ -252,7 +278,7 @@ class T700Engine:
         prm = self.params
         kpa, kr, kg = u.KPA_PER_PSI, u.K_PER_RANKINE, u.KG_PER_LBM
         kw = u.KW_PER_FTLBF_PER_S
-        p_pt = pt.pt_power_ftlbfps - self._damping_power(np_rpm)
+        p_pt = pt.pt_power_ftlbfps - self.damping_power(np_rpm)
         omega_p = max(np_rpm, 1.0) / u.RPM_PER_RAD_PER_S
         rng = self.maps.check_range(
             pt.ps3_psia / pt.p2_psia, pt.ngc_pct, pt.wa2c_lbmps, pt.far,
@@ -280,7 +306,7 @@ class T700Engine:
         Set NG and NP; the heat-sink lag (if any) goes to its quasi-steady value.
 
         The quasi-steady lag temperature is T41 without heat sink at that NG and ``wf_kgps``
-        (default: the fuel flow that balances the gas generator at that NG, by the trim solver).
+        (default: the fuel flow that balances the gas generator at that NG, :meth:`balance_fuel`).
         """
         ng = as_scalar('ng_rpm', ng_rpm, low=0.3 * self.params.ng_design_rpm,
                        high=1.2 * self.params.ng_design_rpm)
@@ -288,18 +314,11 @@ class T700Engine:
         self.flamed_out = False
         self.x[0], self.x[1] = ng, npr
         if self.params.heat_sink:
-            from lpv_ident.engine.trim import gg_balance_fuel  # local: trim imports this module
             if wf_kgps is None:
-                wf_kgps = gg_balance_fuel(self, ng, t2_k, p2_kpa, pamb_kpa)
+                wf_kgps = self.balance_fuel(ng, t2_k, p2_kpa, pamb_kpa)
             pt = self.solve_point(ng, wf_kgps, t2_k, p2_kpa, pamb_kpa, None, warm=False,
                                   rel_tol=TIGHT_REL_TOL)
             self.x[2] = pt.t41_no_sink_r * u.K_PER_RANKINE
-
-    def trim(self, np_rpm: float, load_power_kw: float, t2_k: float, p2_kpa: float,
-             pamb_kpa: float) -> EngineOutputs:
-        """Set ``x`` to the equilibrium with PT power = load power at ``np_rpm``; return it."""
-        from lpv_ident.engine.trim import trim_engine  # local: trim imports this module
-        return trim_engine(self, np_rpm, load_power_kw, t2_k, p2_kpa, pamb_kpa)
 
     def step(self, dt_s: float, wf_kgps: float, t2_k: float, p2_kpa: float, pamb_kpa: float,
              load_power_kw: float, load_inertia_kgm2: float = 0.0) -> EngineOutputs:

@@ -13,44 +13,18 @@ from typing import Tuple
 from lpv_ident.engine import units as u
 from lpv_ident.engine.gas_path import TIGHT_REL_TOL
 from lpv_ident.engine.t700 import EngineOutputs, T700Engine
-from lpv_ident.validation import as_scalar, InputError
+from lpv_ident.utils.validation import as_scalar, InputError
 from scipy.optimize import brentq
 
-WF_BRACKET_KGPS = (2e-4, 0.25)
 NG_BRACKET_FRAC = (0.6, 1.04)
-
-
-def _gg_residual(engine: T700Engine, ng_rpm: float, wf_kgps: float, t2_k: float,
-                 p2_kpa: float, pamb_kpa: float) -> float:
-    """Return (GG power - compressor power)/compressor power at a steady point."""
-    pt = engine.solve_point(ng_rpm, wf_kgps, t2_k, p2_kpa, pamb_kpa, None, rel_tol=TIGHT_REL_TOL)
-    return (pt.gg_power_ftlbfps - pt.compressor_power_ftlbfps) / pt.compressor_power_ftlbfps
-
-
-def gg_balance_fuel(engine: T700Engine, ng_rpm: float, t2_k: float, p2_kpa: float,
-                    pamb_kpa: float) -> float:
-    """Return the fuel flow (kg/s) at which the gas generator is in equilibrium at ``ng_rpm``."""
-    lo, w_max = WF_BRACKET_KGPS
-    r_lo = _gg_residual(engine, ng_rpm, lo, t2_k, p2_kpa, pamb_kpa)
-    hi = 0.01
-    r_hi = _gg_residual(engine, ng_rpm, hi, t2_k, p2_kpa, pamb_kpa)
-    while r_lo * r_hi > 0.0 and hi < w_max:  # expand the upper bracket from 0.01 kg/s
-        lo, r_lo = hi, r_hi
-        hi = min(2.0 * hi, w_max)
-        r_hi = _gg_residual(engine, ng_rpm, hi, t2_k, p2_kpa, pamb_kpa)
-    if r_lo * r_hi > 0.0:
-        raise InputError(f'ng_rpm = {ng_rpm:g}: no fuel flow in [{lo:g}, {hi:g}] kg/s balances '
-                         'the gas generator at these inlet conditions')
-    return brentq(lambda w: _gg_residual(engine, ng_rpm, w, t2_k, p2_kpa, pamb_kpa),
-                  lo, hi, xtol=1e-12, rtol=1e-12)
 
 
 def _pt_excess_kw(engine: T700Engine, ng_rpm: float, np_rpm: float, load_power_kw: float,
                   t2_k: float, p2_kpa: float, pamb_kpa: float) -> Tuple[float, float]:
     """Return (PT power - load power in kW, balancing fuel) at gas-generator speed ``ng_rpm``."""
-    wf = gg_balance_fuel(engine, ng_rpm, t2_k, p2_kpa, pamb_kpa)
+    wf = engine.balance_fuel(ng_rpm, t2_k, p2_kpa, pamb_kpa)
     pt = engine.solve_point(ng_rpm, wf, t2_k, p2_kpa, pamb_kpa, None, rel_tol=TIGHT_REL_TOL)
-    p_pt = pt.pt_power_ftlbfps - engine._damping_power(np_rpm)  # pylint: disable=W0212
+    p_pt = pt.pt_power_ftlbfps - engine.damping_power(np_rpm)
     return p_pt * u.KW_PER_FTLBF_PER_S - load_power_kw, wf
 
 
@@ -85,10 +59,10 @@ def gg_balance_speed(engine: T700Engine, wf_kgps: float, t2_k: float, p2_kpa: fl
     """Return the gas-generator speed (rpm) at which fuel flow ``wf_kgps`` holds it steady."""
     wf_kgps = as_scalar('wf_kgps', wf_kgps, low=0.0, low_inclusive=False, high=1.0)
     lo, hi = (f * engine.params.ng_design_rpm for f in NG_BRACKET_FRAC)
-    r_lo = _gg_residual(engine, lo, wf_kgps, t2_k, p2_kpa, pamb_kpa)
-    r_hi = _gg_residual(engine, hi, wf_kgps, t2_k, p2_kpa, pamb_kpa)
+    r_lo = engine.gg_residual(lo, wf_kgps, t2_k, p2_kpa, pamb_kpa)
+    r_hi = engine.gg_residual(hi, wf_kgps, t2_k, p2_kpa, pamb_kpa)
     if r_lo * r_hi > 0.0:
         raise InputError(f'wf_kgps = {wf_kgps:g}: no gas-generator speed in [{lo:g}, {hi:g}] '
                          'rpm is in equilibrium at these inlet conditions')
-    return brentq(lambda n: _gg_residual(engine, n, wf_kgps, t2_k, p2_kpa, pamb_kpa),
+    return brentq(lambda n: engine.gg_residual(n, wf_kgps, t2_k, p2_kpa, pamb_kpa),
                   lo, hi, xtol=1e-6, rtol=1e-12)

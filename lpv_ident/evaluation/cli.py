@@ -14,7 +14,7 @@ from typing import List, Optional
 
 from lpv_ident.evaluation.experiment import EvaluationSettings, RANGE_POLICIES, run_evaluation
 from lpv_ident.evaluation.report import targets_markdown, write_report
-from lpv_ident.validation import InputError
+from lpv_ident.utils.validation import InputError
 
 QUICK_DURATION_S = 60.0
 

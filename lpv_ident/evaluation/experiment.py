@@ -22,18 +22,19 @@ import multiprocessing
 import time
 from typing import Dict, List, Optional, Tuple
 
-from lpv_ident.baselines.eme import EMEData, EMEModel, fit_eme
-from lpv_ident.baselines.rls import RLSConfig, RLSIdentifier
-from lpv_ident.config import IdentifierConfig
 from lpv_ident.engine.atmosphere import Atmosphere
 from lpv_ident.engine.scenario import Scenario
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
 from lpv_ident.engine.t700 import T700Engine, T700Params
+from lpv_ident.engine.trim import trim_engine
+from lpv_ident.evaluation.baselines.eme import EMEData, EMEModel, fit_eme
+from lpv_ident.evaluation.baselines.rls import RLSConfig, RLSIdentifier
 from lpv_ident.evaluation.metrics import error_stats, ErrorStats
-from lpv_ident.mlos_elm import MLOSELM
-from lpv_ident.normalization import Normalizer
-from lpv_ident.prediction import predict
-from lpv_ident.validation import as_array, as_scalar, InputError
+from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.mlos_elm import MLOSELM
+from lpv_ident.identification.normalization import Normalizer
+from lpv_ident.identification.prediction import predict
+from lpv_ident.utils.validation import as_array, as_scalar, InputError
 import numpy as np
 from tqdm import tqdm
 
@@ -298,7 +299,7 @@ def eme_trims(altitude_m: float = 1000.0,
     state = Atmosphere().state(float(altitude_m), 0.0)
     rows = []
     for load in loads_kw:
-        out = engine.trim(engine.params.np_design_rpm, load, state.t2_k, state.p2_kpa,
+        out = trim_engine(engine, engine.params.np_design_rpm, load, state.t2_k, state.p2_kpa,
                           state.ambient.p_amb_kpa)
         rows.append((out.ng_pct, out.np_pct, out.wf_kgps, out.p3_kpa, out.t45_k))
     table = np.array(rows)

@@ -10,7 +10,7 @@ of |e|, the largest |e| and the (population, ddof=0) standard deviation of |e|.
 from dataclasses import dataclass
 from typing import Dict, Optional, Sequence, Tuple
 
-from lpv_ident.validation import as_array, InputError
+from lpv_ident.utils.validation import as_array, InputError
 import numpy as np
 
 ERROR_TYPES = ('average', 'maximum', 'std')

@@ -20,12 +20,12 @@ samples.
 from dataclasses import dataclass, field
 from typing import Dict, Optional
 
-from lpv_ident.config import IdentifierConfig
 from lpv_ident.engine.scenario import Scenario
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
-from lpv_ident.mlos_elm import MLOSELM
+from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.mpc.ltv_mpc import LTVMPC, MPCConfig
-from lpv_ident.validation import as_scalar
+from lpv_ident.utils.validation import as_scalar
 import numpy as np
 
 #: Eq. 16 threshold (percent) of the identifier inside the MPC loop (paper: 0.005).
@@ -163,38 +163,3 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
                 sim.set_fuel_command(result.command_kgps)
         sample = sim.step()
     return LoopResult(*rows[:, :7].T, rows[:, 7], rows[:, 8], counts)
-
-
-def save_trained_state(path: str, altitude_m: float = 0.0, seed: int = 0) -> int:
-    """
-    Fly the identification flight and save the identifier state for the identifier node.
-
-    The state is saved as :class:`lpv_ident.pipeline.IdentifierStage` does, marked as the end
-    of stream 1, so that the node (``state_file``) starts the simulator's stream as a new one.
-    Returns the number of training samples.
-    """
-    from lpv_ident.pipeline import IdentifierStage      # only this helper needs the pipeline
-    identifier = MLOSELM(identifier_config())
-    n = identification_flight(identifier, altitude_m, seed)
-    stage = IdentifierStage(identifier)
-    stage.guard.stream_id, stage.guard.last_k = 1, identifier.last_k
-    stage.guard.last_stamp_ns = int(round(identifier.last_t_s * 1e9))
-    stage.save(path)
-    return n
-
-
-def main(argv=None) -> None:
-    """``python -m lpv_ident.mpc.closed_loop STATE.npz [--altitude M]``: train and save."""
-    import argparse
-    parser = argparse.ArgumentParser(description=save_trained_state.__doc__.split('\n\n')[0])
-    parser.add_argument('state_file', help='output .npz for the identifier node state_file')
-    parser.add_argument('--altitude', type=float, default=0.0, help='altitude, m')
-    parser.add_argument('--seed', type=int, default=0, help='dither seed')
-    args = parser.parse_args(argv)
-    n = save_trained_state(args.state_file, args.altitude, args.seed)
-    print(f'identifier trained on {n} samples at {args.altitude:g} m, saved to '
-          f'{args.state_file} (delta_pct {MPC_DELTA_PCT:g})')
-
-
-if __name__ == '__main__':
-    main()

@@ -41,9 +41,9 @@ from pathlib import Path
 import time
 from typing import Optional, Union
 
-from lpv_ident.lpv_model import LPVModel, PhysicalLPVModel
-from lpv_ident.params_file import load_ros_parameters
-from lpv_ident.validation import as_array, as_scalar, check_keys, InputError
+from lpv_ident.identification.lpv_model import LPVModel, PhysicalLPVModel
+from lpv_ident.utils.params_file import load_ros_parameters
+from lpv_ident.utils.validation import as_array, as_scalar, check_keys, InputError
 import numpy as np
 import osqp
 from scipy import sparse

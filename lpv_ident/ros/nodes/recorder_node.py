@@ -1,0 +1,158 @@
+"""
+The recorder node: writes any set of topics to a rosbag2 bag (mcap or sqlite3, version 9).
+
+Messages are taken as serialized CDR bytes (``raw=True`` subscriptions) and stored as they were
+received, with the receive time, through :mod:`lpv_ident.ros.bag`. A topic is subscribed once a
+publisher of it shows up in the ROS graph, with a QoS compatible with the offered ones
+(transient local when every publisher offers it, as for ``model``), whose profiles go into the
+bag's metadata like rosbag2 does. The bag is complete (index + metadata.yaml) once the node is
+destroyed, also on Ctrl-C.
+"""
+
+from collections import deque
+from datetime import datetime, timezone
+import importlib
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from lpv_ident.ros.bag import BagWriter, make_qos, STORAGES
+from lpv_ident.ros.messages import diagnostic_array
+from lpv_ident.ros.node_main import run
+from lpv_ident.ros.parameters import declare, one_of, ParameterError, positive
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+DEFAULT_TOPICS = ['sample', 'model', 'forecast', 'forecast_error', 'prior_error', 'diagnostics']
+
+
+def message_type(name: str):
+    """Return the rclpy message class of a type name like ``sensor_msgs/msg/JointState``."""
+    package, kind, cls = name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), cls)
+
+
+def _bag_qos(profile):
+    """Convert an rclpy QoSProfile to the rosbags Qos stored in the bag metadata."""
+    return make_qos(profile.history.value, profile.depth, profile.reliability.value,
+                    profile.durability.value, profile.deadline.nanoseconds,
+                    profile.lifespan.nanoseconds, profile.liveliness.value,
+                    profile.liveliness_lease_duration.nanoseconds,
+                    profile.avoid_ros_namespace_conventions)
+
+
+def _topics_check(value):
+    if not value or any(not t for t in value):
+        return 'must list at least one non-empty topic name'
+    return None
+
+
+class RecorderNode(Node):
+    """Record topics, serialized as received, into a rosbag2 bag."""
+
+    NODE_NAME = 'recorder'
+    #: The bag needs each message's info (reception time, writer sequence number), which the
+    #: Jazzy EventsExecutor does not deliver to callbacks (it raises SystemError).
+    EXECUTOR = 'single'
+
+    def __init__(self, **kwargs):
+        super().__init__(self.NODE_NAME, **kwargs)
+        topics = declare(self, 'topics', DEFAULT_TOPICS,
+                         'Topics to record (relative names resolve in the node namespace)',
+                         _topics_check)
+        bag_path = declare(self, 'bag_path', '',
+                           'Bag directory to create (must not exist); empty = '
+                           'bags/lpv_ident_<UTC time>')
+        storage = declare(self, 'storage', 'mcap', 'Storage plugin: mcap or sqlite3',
+                          one_of(*STORAGES))
+        period = declare(self, 'discovery_period_s', 0.1,
+                         'How often the graph is checked for publishers of missing topics (s)',
+                         positive, dynamic=True)
+        diagnostics_period = declare(self, 'diagnostics_period_s', 1.0,
+                                     'Period of the diagnostics message (s)', positive,
+                                     dynamic=True)
+        if not bag_path:
+            stamp = datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')
+            bag_path = str(Path('bags') / f'lpv_ident_{stamp}')
+        self.bag_path = Path(bag_path)
+        if self.bag_path.exists():
+            raise ParameterError(f"parameter 'bag_path' = {bag_path!r}: exists already; "
+                                 'a bag is never overwritten')
+        self.bag_path.parent.mkdir(parents=True, exist_ok=True)
+        self.writer = BagWriter(self.bag_path, storage=storage)
+        self.wanted = [self.resolve_topic_name(t) for t in topics]
+        self.subscriptions_by_topic = {}
+        self.duplicates = 0
+        self.discovery_timer = self.create_timer(float(period), self.discover)
+        self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        self.diag_timer = self.create_timer(float(diagnostics_period), self.publish_diagnostics)
+        self.get_logger().info(f'recording {self.wanted} to {self.bag_path} ({storage})')
+        self.discover()
+
+    def discover(self) -> None:
+        """Subscribe every wanted topic whose publishers are now known."""
+        for topic in self.wanted:
+            if topic in self.subscriptions_by_topic:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            type_name = infos[0].topic_type
+            transient = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                            for i in infos)
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                           for i in infos)
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_ALL, depth=1000,
+                reliability=(ReliabilityPolicy.RELIABLE if reliable
+                             else ReliabilityPolicy.BEST_EFFORT),
+                durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
+                            else DurabilityPolicy.VOLATILE))
+            self.writer.add_topic(topic, type_name, [_bag_qos(i.qos_profile) for i in infos],
+                                  rihs01=str(infos[0].topic_type_hash))
+
+            seen = deque(maxlen=4096)
+            seen_set = set()
+
+            def store(raw, info, name=topic, seen=seen, seen_set=seen_set):
+                # The same sample delivered twice (one writer, two transports) is stored once.
+                key = (info['source_timestamp'], info['publication_sequence_number'])
+                if key in seen_set:
+                    self.duplicates += 1
+                    return
+                if len(seen) == seen.maxlen:
+                    seen_set.discard(seen[0])
+                seen.append(key)
+                seen_set.add(key)
+                self.writer.write(name, info['received_timestamp'], raw)
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                message_type(type_name), topic, store, qos, raw=True)
+            self.get_logger().info(f'recording {topic} [{type_name}]')
+        if len(self.subscriptions_by_topic) == len(self.wanted):
+            self.discovery_timer.cancel()
+
+    def publish_diagnostics(self) -> None:
+        """Publish the bag path and the number of messages stored per topic."""
+        values = {'bag_path': str(self.bag_path)}
+        values.update({f'count.{t}': n for t, n in self.writer.counts.items()})
+        missing = [t for t in self.wanted if t not in self.subscriptions_by_topic]
+        values['waiting_for'] = ' '.join(missing)
+        values['duplicates_dropped'] = self.duplicates
+        level = DiagnosticStatus.WARN if missing else DiagnosticStatus.OK
+        message = 'recording' if not missing else f'no publisher yet for {missing}'
+        self.diag_pub.publish(diagnostic_array(self, values, level, message))
+
+    def destroy_node(self):
+        """Finish the bag (index and metadata.yaml), then destroy the node."""
+        self.writer.close()
+        counts = ', '.join(f'{t}: {n}' for t, n in self.writer.counts.items())
+        self.get_logger().info(f'bag {self.bag_path} closed ({counts})')
+        return super().destroy_node()
+
+
+def main(args=None):
+    """Entry point: ``ros2 run lpv_ident recorder``."""
+    run(RecorderNode, args)
+
+
+if __name__ == '__main__':
+    main()

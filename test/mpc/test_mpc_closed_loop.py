@@ -1,0 +1,271 @@
+"""
+Closed loop: engine simulator ('external') + MLOS-ELM online + LTV-MPC.
+
+In-process first (lpv_ident.mpc.closed_loop, no rclpy), then real node processes on a private
+ROS domain (marked ``ros``): the MPC node alone against the test's probe for the corrupted-model
+fallback, and the whole loop (simulator, identifier, MPC) when the node suite is present.
+"""
+
+import copy
+from dataclasses import replace
+import importlib.util
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from lpv_ident.identification.mlos_elm import MLOSELM
+from lpv_ident.mpc.closed_loop import identification_flight, identifier_config, run_loop
+from lpv_ident.mpc.ltv_mpc import MPCConfig
+from lpv_ident.ros import model_codec
+from lpv_ident.ros.mpc_training import save_trained_state
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+
+#: np band of the closed loop (percent from 100 %) on the short load-step scenario.
+NP_BAND_PCT = 0.1
+#: The same in separate processes: under CPU load a command can miss its sample (two samples
+#: of input delay instead of one), so the band is wider.
+PROCESS_BAND_PCT = 0.3
+SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+MODEL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture(scope='module')
+def scenario(tmp_path_factory):
+    """Return a 12 s profile: 4 s steady at 20 m/s, 0.6 m/s^2 to 23 m/s, hold (load steps)."""
+    path = tmp_path_factory.mktemp('mpc') / 'load_steps.csv'
+    path.write_text('time_s,speed_mps,altitude_m\n0,20,0\n4,20,0\n9,23,0\n12,23,0\n')
+    return str(path)
+
+
+@pytest.fixture(scope='module')
+def trained():
+    """Return a function giving a fresh copy of the identifier after the identification flight."""
+    identifier = MLOSELM(identifier_config())
+    k = identification_flight(identifier, 0.0)
+
+    def fresh():
+        return copy.deepcopy(identifier), k + 10
+    return fresh
+
+
+def test_closed_loop_holds_np_better_than_the_governor(scenario, trained):
+    config = MPCConfig()
+    identifier, k0 = trained()
+    mpc = run_loop(0.0, 'mpc', config, 0.0, identifier, k0, scenario=scenario)
+    governor = run_loop(0.0, 'governor', config, 0.0, scenario=scenario)
+    fig, gov = mpc.figures(config), governor.figures(config)
+    assert mpc.status_counts == {'ok': 600}
+    assert fig['governor_samples'] == 0
+    assert fig['np_max_dev_pct'] < NP_BAND_PCT
+    assert fig['np_max_dev_pct'] < gov['np_max_dev_pct']
+    assert fig['np_rms_dev_pct'] < 0.5 * gov['np_rms_dev_pct']
+    assert all(fig[key] == 0 for key in fig if key.endswith('violations'))
+    np.testing.assert_allclose(fig['fuel_kg'], gov['fuel_kg'], rtol=0.01)
+
+
+def test_tight_t44_limit_binds_and_holds(scenario, trained):
+    """
+    T44 limit 5 K under the unconstrained MPC's peak: it binds, and holds.
+
+    The limit acts on the predicted T44, so the identified model's error on the fuel-to-T44
+    feed-through may let a few samples pass by up to a few kelvin. The price is np: the
+    engine may not deliver the power the load step asks for, so np droops.
+    """
+    identifier, k0 = trained()
+    free = run_loop(0.0, 'mpc', MPCConfig(), 0.0, identifier, k0, scenario=scenario)
+    limit = float(np.max(free.t44_k)) - 5.0
+    config = MPCConfig(t44_max_k=limit)
+    identifier, k0 = trained()
+    bound = run_loop(0.0, 'mpc', config, 0.0, identifier, k0, scenario=scenario)
+    assert bound.status_counts == {'ok': 600}
+    assert np.max(bound.t44_k) < limit + 3.0
+    assert np.sum(bound.t44_k > limit + 0.5) <= 6             # 1 % of the samples
+    assert np.max(bound.t44_k) > limit - 3.0                   # the limit is active
+    assert np.max(np.abs(bound.np_pct - 100.0)) < 10 * NP_BAND_PCT
+
+
+def test_corrupted_models_fall_back_to_the_governor(scenario, trained):
+    config = MPCConfig()
+    identifier, k0 = trained()
+
+    def corrupt(i, model):
+        if i < 100:
+            return model
+        A = model.A.copy()
+        A[0, 0] = math.nan
+        return replace(model, A=A)
+
+    loop = run_loop(0.0, 'mpc', config, 0.0, identifier, k0, scenario=scenario,
+                    corrupt=corrupt)
+    release = int(round(config.release_after_s / config.sample_period_s))
+    assert loop.status_counts['non_finite_model'] == release + 1
+    assert loop.status_counts['ok'] == 100
+    # Held command during the fallback, then the governor from the release on.
+    held = loop.wf_kgps[101:101 + release]
+    np.testing.assert_allclose(held, held[0])
+    assert loop.mode[101 + release:].max() == 0.0
+    assert loop.mode[:100].min() == 1.0
+    # Bumpless: the governor then does about as well as when it flies the whole scenario.
+    governor = run_loop(0.0, 'governor', config, 0.0, scenario=scenario)
+    worst = np.max(np.abs(governor.np_pct - 100.0))
+    assert np.max(np.abs(loop.np_pct - 100.0)) < 1.25 * worst
+    assert np.max(np.abs(loop.np_pct[:150] - 100.0)) < NP_BAND_PCT   # hold + handover bump
+
+
+# ---------------------------------------------------------------------------- processes
+def model_message(model, t_s):
+    """Encode ``model`` at time ``t_s`` as the identifier node does (Float64MultiArray)."""
+    layout, data = model_codec.encode_model(model)
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=d.label, size=d.size, stride=d.stride)
+                      for d in layout]
+    data = data.copy()
+    t_index = next(d.stride for d in layout if d.label == 't_s')
+    data[t_index] = t_s
+    msg.data = data.tolist()
+    return msg
+
+
+def sample_message(k, values):
+    """Return the JointState of sample k (stamp = k * 20 ms)."""
+    msg = JointState()
+    msg.name = ['sample_index', *values]
+    msg.position = [float(k), *values.values()]
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 20_000_000, 1_000_000_000)
+    return msg
+
+
+def diagnostics_value(messages, key, node='mpc_controller'):
+    """Return the latest value of ``key`` in the diagnostics of ``node`` (or None)."""
+    for msg in reversed(messages):
+        for status in msg.status:
+            if status.name.endswith(node):
+                values = {kv.key: kv.value for kv in status.values}
+                if key in values:
+                    return values[key]
+    return None
+
+
+@pytest.mark.ros
+def test_mpc_node_holds_then_releases_on_a_corrupted_model(trained):
+    from ros_helpers import NodeProcess, private_domain_id, Probe
+    identifier, _ = trained()
+    model = identifier.model
+    x = [91.5, 100.0]
+    values = {'ng_pct': x[0], 'np_pct': x[1], 'p3_kpa': 1150.0, 't44_k': 870.0,
+              'wf_kgps': 0.053}
+    domain = private_domain_id()
+    probe = Probe(domain)
+    node = NodeProcess('mpc_controller_node', domain,
+                       ['-p', 'diagnostics_period_s:=0.1', '-p', 'model_timeout_s:=10.0',
+                        '-p', 'release_after_s:=0.5'])
+    try:
+        sample_pub = probe.node.create_publisher(JointState, 'sample', SAMPLE_QOS)
+        model_pub = probe.node.create_publisher(Float64MultiArray, 'model', MODEL_QOS)
+        commands = probe.collect(Float64, 'fuel_command', 10)
+        diagnostics = probe.collect(DiagnosticArray, 'diagnostics', 10)
+        probe.wait_subscribers(sample_pub, 1)
+        probe.wait_subscribers(model_pub, 1)
+        model_pub.publish(model_message(model, 0.0))
+        probe.spin_until(lambda: diagnostics_value(diagnostics, 'models') == '1', 20.0,
+                         'the model to be received')
+        k = 0
+        for k in range(1, 11):
+            sample_pub.publish(sample_message(k, values))
+            probe.spin_until(lambda: len(commands) >= k, 10.0, f'command {k}')
+        assert diagnostics_value(diagnostics, 'count.ok') is not None
+        good = commands[-1].data
+        assert 0.012 <= good <= 0.0989
+        corrupted = model_message(model, 0.2)
+        a_dim = next(d for d in corrupted.layout.dim if d.label.startswith('A['))
+        data = list(corrupted.data)
+        data[a_dim.stride] = math.nan
+        corrupted.data = data
+        model_pub.publish(corrupted)
+        probe.spin_until(lambda: diagnostics_value(diagnostics, 'models') == '2', 20.0,
+                         'the corrupted model to be received')
+        # Held: the same command while within release_after_s (0.5 s = 25 samples) ...
+        for k in range(11, 31):
+            sample_pub.publish(sample_message(k, values))
+            probe.spin_until(lambda: len(commands) >= k, 10.0, f'command {k}')
+        assert {round(c.data, 12) for c in commands[10:30]} == {round(good, 12)}
+        probe.spin_until(lambda: diagnostics_value(diagnostics, 'status') == 'non_finite_model',
+                         10.0, 'the fallback status')
+        # ... then released: no command any more (the simulator's governor takes over).
+        for k in range(31, 45):
+            sample_pub.publish(sample_message(k, values))
+        probe.spin_until(lambda: diagnostics_value(diagnostics, 'released') == 'True'
+                         and diagnostics_value(diagnostics, 'samples') == '44', 10.0,
+                         'the release')
+        assert len(commands) == 35           # k = 36 is 0.5 s after the first held one
+        assert node.alive()
+    finally:
+        node.close()
+        probe.close()
+
+
+SUITE_READY = importlib.util.find_spec('lpv_ident.ros.nodes.engine_simulator_node') is not None
+
+
+@pytest.mark.ros
+@pytest.mark.skipif(not SUITE_READY, reason='engine_simulator_node not present')
+def test_suite_closed_loop_then_model_stream_stops(tmp_path, scenario):
+    """
+    Simulator ('external'), identifier (restored after the identification flight) and MPC.
+
+    np stays in the band under the MPC; when the identifier stops, the MPC times out on the
+    model, holds, releases, and the simulator's governor takes over (both in diagnostics).
+    """
+    from ros_helpers import NodeProcess, private_domain_id, Probe
+    state = tmp_path / 'identifier_state.npz'
+    assert save_trained_state(str(state), 0.0) > 4000
+    domain = private_domain_id()
+    probe = Probe(domain)
+    samples = probe.collect(JointState, 'sample', SAMPLE_QOS)
+    diagnostics = probe.collect(DiagnosticArray, 'diagnostics', 10)
+    nodes = []
+    try:
+        nodes.append(NodeProcess('mpc_controller_node', domain,
+                                 ['-p', 'diagnostics_period_s:=0.2']))
+        nodes.append(NodeProcess('identifier_node', domain, [
+            '-p', f'state_file:={state}', '-p', 'diagnostics_period_s:=0.5']))
+        probe.wait_publishers('fuel_command')
+        probe.wait_publishers('model')
+        nodes.append(NodeProcess('engine_simulator_node', domain, [
+            '-p', f'scenario:={scenario}', '-p', 'mode:=external', '-p', 'speed_up:=1.0',
+            '-p', 'wait_for_subscribers:=3', '-p', 'fuel_command_timeout_s:=0.3',
+            '-p', 'diagnostics_period_s:=0.2', '-p', 'publish_signals:=false']))
+
+        def np_of(msg):
+            return msg.position[list(msg.name).index('np_pct')]
+
+        def t_of(msg):
+            return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+        probe.spin_until(lambda: samples and t_of(samples[-1]) >= 6.0, 40.0, '6 s of samples')
+        under_mpc = [np_of(m) for m in samples]
+        assert diagnostics_value(diagnostics, 'mode', 'engine_simulator') == 'external'
+        assert diagnostics_value(diagnostics, 'governor_fallbacks', 'engine_simulator') == '0'
+        assert diagnostics_value(diagnostics, 'status') == 'ok'
+        assert max(abs(v - 100.0) for v in under_mpc) < PROCESS_BAND_PCT
+        nodes[1].stop()                                  # the model stream stops
+        probe.spin_until(
+            lambda: diagnostics_value(diagnostics, 'mode', 'engine_simulator') == 'governor',
+            20.0, 'the governor to take over')
+        assert diagnostics_value(diagnostics, 'status') == 'model_timeout'
+        probe.spin_until(lambda: diagnostics_value(diagnostics, 'released') == 'True', 5.0,
+                         'the MPC release in diagnostics')
+        assert int(diagnostics_value(diagnostics, 'governor_fallbacks', 'engine_simulator')) == 1
+        probe.spin_until(lambda: t_of(samples[-1]) >= 11.9, 20.0, 'the scenario end')
+        assert max(abs(np_of(m) - 100.0) for m in samples) < PROCESS_BAND_PCT
+    finally:
+        for node in nodes:
+            node.close()
+        probe.close()

@@ -1,0 +1,293 @@
+"""Tests of the LTV-MPC core on a known LTI plant (lpv_ident.mpc.ltv_mpc, no rclpy)."""
+
+from dataclasses import replace
+from pathlib import Path
+
+from lpv_ident.identification.lpv_model import PhysicalLPVModel
+from lpv_ident.mpc.ltv_mpc import (as_physical, GPS_PER_KGPS, LTVMPC, MPCConfig, NODE_NAME,
+                                   plausibility)
+from lpv_ident.utils.params_file import load_ros_parameters
+from lpv_ident.utils.validation import InputError
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+X0 = np.array([91.5, 100.0])
+U0 = 0.053
+Y0 = np.array([91.5, 100.0, 1100.0, 870.0])
+TIGHT = {'eps_abs': 1e-9, 'eps_rel': 1e-9, 'max_iter': 100000}
+
+
+def plant(a_np=0.99, b_np=2.5, b_ng=8.0, radius_ng=0.9) -> PhysicalLPVModel:
+    """Return an engine-like LTI model trimmed at (X0, U0, Y0): x = [ng, np], u = wf."""
+    A = np.array([[radius_ng, 0.0], [0.03, a_np]])
+    B = np.array([[b_ng], [b_np]])
+    C = np.vstack([np.eye(2), [[10.0, 0.0], [5.0, 0.0]]])
+    D = np.array([[0.0], [0.0], [4000.0], [2000.0]])
+    f = X0 - A @ X0 - B[:, 0] * U0
+    g = Y0 - C @ X0 - D[:, 0] * U0
+    return PhysicalLPVModel(A, B, C, D, f, g)
+
+
+def controller(model=None, **changes) -> LTVMPC:
+    """Return an LTVMPC on ``model`` (default :func:`plant`) with config changes."""
+    mpc = LTVMPC(MPCConfig(**changes))
+    mpc.set_model(plant() if model is None else model, 0.0)
+    return mpc
+
+
+def simulate(model: PhysicalLPVModel, x0, u_seq, u_applied, delay=1):
+    """Return (states x(k+d+1..), outputs y(k+d..)) for the input sequence ``u_seq``."""
+    x = np.asarray(x0, dtype=float)
+    for _ in range(delay):
+        x, _ = model.step(x, [u_applied])
+    states, outputs = [], []
+    for u in u_seq:
+        x_next, y = model.step(x, [u])
+        outputs.append(y)
+        states.append(x_next)
+        x = x_next
+    return np.array(states), np.array(outputs)
+
+
+def test_prediction_matches_simulation():
+    mpc = controller()
+    rng = np.random.default_rng(3)
+    x = X0 + [0.2, -0.1]
+    gains, const = mpc.prediction(x, U0)
+    du = rng.normal(0.0, 0.5, mpc.config.horizon)          # g/s
+    u_seq = U0 + np.cumsum(du) / GPS_PER_KGPS
+    states, outputs = simulate(plant(), x, u_seq, U0)
+    predicted = const + np.einsum('ijk,k->ij', gains, du)
+    np.testing.assert_allclose(predicted[:, :2], states, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(predicted[:, 2:], outputs, rtol=1e-12, atol=1e-7)
+
+
+def test_unconstrained_qp_equals_least_squares():
+    """Small error, no limit active: the OSQP moves equal the regularized least squares."""
+    mpc = controller(**TIGHT)
+    x = X0 - [0.0, 0.02]
+    result = mpc.step(0.0, x, Y0 - [0.0, 0.02, 0.0, 0.0], U0)
+    assert result.status == 'ok'
+    cfg, n = mpc.config, mpc.config.horizon
+    # Independent build: np response to each unit move by simulation.
+    base, _ = simulate(plant(), x, np.full(n, U0), U0)
+    columns = []
+    for j in range(n):
+        du = np.zeros(n)
+        du[j] = 1.0
+        states, _ = simulate(plant(), x, U0 + np.cumsum(du) / GPS_PER_KGPS, U0)
+        columns.append(states[:, 1] - base[:, 1])
+    G = np.array(columns).T
+    weights = np.full(n, cfg.q_np)
+    weights[-1] *= cfg.terminal_weight
+    lhs = np.vstack([np.sqrt(weights)[:, None] * G, np.sqrt(cfg.r_du) * np.eye(n)])
+    rhs = np.concatenate([-np.sqrt(weights) * (base[:, 1] - cfg.np_ref_pct), np.zeros(n)])
+    expected = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+    assert np.max(np.abs(expected)) < cfg.du_max_gps        # really unconstrained
+    np.testing.assert_allclose(mpc.z[:n], expected, rtol=1e-4, atol=2e-5)   # g/s
+    np.testing.assert_allclose(result.command_kgps, U0 + expected[0] / GPS_PER_KGPS, atol=5e-8)
+    np.testing.assert_allclose(result.slack, 0.0, atol=1e-7)
+
+
+@pytest.mark.parametrize('np_error, sign', [(-0.3, 1.0), (0.3, -1.0)])
+def test_command_moves_against_the_error(np_error, sign):
+    mpc = controller()
+    result = mpc.step(0.0, X0 + [0.0, np_error], Y0 + [0.0, np_error, 0.0, 0.0], U0)
+    assert result.status == 'ok'
+    assert sign * (result.command_kgps - U0) > 0.0
+
+
+def test_rate_and_absolute_fuel_limits_bind():
+    # Large np deficit: the controller wants much more fuel than one move allows.
+    mpc = controller(wf_rate_max_kgps_per_s=0.05)
+    result = mpc.step(0.0, X0 - [0.0, 2.0], Y0 - [0.0, 2.0, 0.0, 0.0], U0)
+    du_max = 0.05 * mpc.config.sample_period_s
+    np.testing.assert_allclose(result.command_kgps - U0, du_max, rtol=1e-2)
+    assert np.all(np.abs(mpc.z[:mpc.config.horizon]) <= mpc.config.du_max_gps * (1 + 1e-2))
+    mpc = controller(wf_max_kgps=U0 + 0.0005)
+    result = mpc.step(0.0, X0 - [0.0, 2.0], Y0 - [0.0, 2.0, 0.0, 0.0], U0)
+    assert result.command_kgps <= U0 + 0.0005 + 1e-9
+    u_plan = U0 + np.cumsum(mpc.z[:mpc.config.horizon]) / GPS_PER_KGPS
+    assert np.all(u_plan <= U0 + 0.0005 + 5e-6)
+
+
+def test_t44_soft_limit_binds():
+    """T44 limit a few kelvin above the present value: more fuel is capped by the limit."""
+    x, y = X0 - [0.0, 1.0], Y0 - [0.0, 1.0, 0.0, 0.0]
+    free = controller(**TIGHT).step(0.0, x, y, U0)
+    limit = Y0[3] + 3.0
+    mpc = controller(t44_max_k=limit, **TIGHT)
+    bound = mpc.step(0.0, x, y, U0)
+    assert bound.status == 'ok'
+    assert bound.command_kgps < free.command_kgps
+    n = mpc.config.horizon
+    gains, const = mpc.prediction(x, U0)
+    t44_pred = const[:, 5] + gains[:, 5, :] @ mpc.z[:n]
+    assert np.max(t44_pred) > limit - 0.5                     # the limit is active ...
+    assert np.max(t44_pred) < limit + 0.01                    # ... and respected
+    np.testing.assert_allclose(bound.slack, 0.0, atol=1e-6)
+
+
+def test_soft_limit_keeps_the_qp_feasible():
+    """T44 far above its limit, beyond what the fuel moves can reach: solved with a slack."""
+    mpc = controller(t44_max_k=Y0[3] - 50.0, wf_rate_max_kgps_per_s=0.1)
+    result = mpc.step(0.0, X0, Y0, U0)
+    assert result.status == 'ok'
+    assert result.slack[2] > 0.5                               # percent of the limit
+    assert result.command_kgps < U0                            # fuel cut to cool down
+
+
+def test_warm_start_gives_the_cold_solution():
+    rng = np.random.default_rng(7)
+    warm = LTVMPC(MPCConfig(**TIGHT), warm_start=True)
+    cold = LTVMPC(MPCConfig(**TIGHT), warm_start=False)
+    x, u = X0.copy(), U0
+    model = plant()
+    for k in range(15):
+        variant = replace(model, A=model.A * (1.0 + 0.002 * rng.standard_normal((2, 2))))
+        for mpc in (warm, cold):
+            mpc.set_model(variant, 0.02 * k)
+        y = np.concatenate([x, Y0[2:]])
+        a = warm.step(0.02 * k, x, y, u)
+        b = cold.step(0.02 * k, x, y, u)
+        assert a.status == b.status == 'ok'
+        np.testing.assert_allclose(a.command_kgps, b.command_kgps, rtol=1e-6, atol=1e-9)
+        x, _ = model.step(x, [u])
+        x = x + [0.0, 0.05 * rng.standard_normal()]
+        u = a.command_kgps
+
+
+def test_warm_start_keeps_one_solver():
+    mpc = controller()
+    mpc.step(0.0, X0, Y0, U0)
+    solver = mpc._solver
+    mpc.set_model(replace(plant(), B=plant().B * 1.1), 0.02)
+    mpc.step(0.02, X0, Y0, U0)
+    assert mpc._solver is solver
+
+
+def unstable():
+    return plant(a_np=1.2)
+
+
+def non_finite():
+    model = plant()
+    A = model.A.copy()
+    A[0, 1] = np.nan
+    return replace(model, A=A)
+
+
+def wrong_sign():
+    return plant(b_np=-5.0, b_ng=-1.0)
+
+
+@pytest.mark.parametrize('make, status', [(non_finite, 'non_finite_model'),
+                                          (unstable, 'unstable_model'),
+                                          (wrong_sign, 'implausible_gain')])
+def test_fallback_holds_the_last_safe_command(make, status):
+    mpc = controller(release_after_s=0.1)
+    first = mpc.step(0.0, X0 - [0.0, 0.1], Y0, U0)
+    assert first.status == 'ok' and first.command_kgps > U0
+    assert mpc.set_model(make(), 0.02) == status
+    held = mpc.step(0.02, X0, Y0, first.command_kgps + 0.001)
+    assert held.status == status and held.fallback
+    assert held.command_kgps == first.command_kgps
+    assert mpc.step(0.08, X0, Y0, U0).command_kgps == first.command_kgps
+    released = mpc.step(0.14, X0, Y0, U0)
+    assert released.command_kgps is None and 'released' in released.detail
+    assert mpc.counts[status] == 3 and mpc.counts['released'] == 1
+    # A plausible model again: back to solving, from the measured fuel flow.
+    mpc.set_model(plant(), 0.16)
+    assert mpc.step(0.16, X0, Y0, U0).status == 'ok'
+
+
+def test_fallback_on_model_timeout_and_without_model():
+    mpc = LTVMPC(MPCConfig(model_timeout_s=0.1))
+    result = mpc.step(0.0, X0, Y0, U0)
+    assert result.status == 'no_model' and result.command_kgps == U0
+    mpc.set_model(plant(), 0.0)
+    assert mpc.step(0.06, X0, Y0, U0).status == 'ok'
+    late = mpc.step(0.2, X0, Y0, U0)
+    assert late.status == 'model_timeout' and 'old' in late.detail
+
+
+def test_qp_failure_falls_back():
+    mpc = controller(max_iter=10, eps_abs=1e-12, eps_rel=1e-12)
+    result = mpc.step(0.0, X0 - [0.0, 0.5], Y0, U0)
+    assert result.status == 'qp_failed' and result.command_kgps == U0
+
+
+def test_plausibility_reports_the_radius():
+    status, detail = plausibility(unstable(), MPCConfig())
+    assert status == 'unstable_model' and '1.2' in detail
+    assert plausibility(plant(), MPCConfig()) == ('ok', '')
+
+
+@pytest.mark.parametrize('changes, match', [
+    ({'horizon': 1}, 'horizon'),
+    ({'horizon': 20.5}, 'horizon must be an integer'),
+    ({'input_delay_samples': 2}, 'input_delay_samples'),
+    ({'q_np': 0.0}, 'q_np'),
+    ({'r_du': -1.0}, 'r_du'),
+    ({'wf_max_kgps': 0.01}, 'wf_max_kgps'),
+    ({'wf_rate_max_kgps_per_s': 0.0}, 'wf_rate_max_kgps_per_s'),
+    ({'t44_max_k': float('nan')}, 't44_max_k must be finite'),
+    ({'disturbance_gain': 1.5}, 'disturbance_gain'),
+    ({'ng_disturbance_gain': -0.1}, 'ng_disturbance_gain'),
+    ({'output_disturbance_gain': 2.0}, 'output_disturbance_gain'),
+    ({'max_spectral_radius': 0.1}, 'max_spectral_radius'),
+    ({'check_gain_signs': 'yes'}, 'check_gain_signs'),
+    ({'terminal_weight': 0.5}, 'terminal_weight'),
+])
+def test_config_rejects_bad_values(changes, match):
+    with pytest.raises(InputError, match=match):
+        MPCConfig(**changes)
+
+
+def test_config_yaml_is_the_default_and_unknown_keys_fail():
+    node_only = ('diagnostics_period_s',)
+    path = REPO / 'config' / 'mpc_controller.yaml'
+    assert MPCConfig.from_yaml(path, ignore=node_only) == MPCConfig()
+    params = load_ros_parameters(path, NODE_NAME)
+    assert set(params) - set(MPCConfig.field_names()) == set(node_only)
+    with pytest.raises(InputError, match='unknown mpc_controller parameter'):
+        MPCConfig.from_dict({'horizn': 10})
+
+
+@pytest.mark.parametrize('args, match', [
+    ((0.0, [1.0], Y0, U0), 'x must have shape'),
+    ((0.0, X0, Y0[:3], U0), 'y must have shape'),
+    ((0.0, X0, Y0, float('nan')), 'u_meas must be finite'),
+    ((0.0, [np.inf, 100.0], Y0, U0), 'x must be finite'),
+])
+def test_step_rejects_bad_measurements(args, match):
+    with pytest.raises(InputError, match=match):
+        controller().step(*args)
+
+
+def test_as_physical_checks_shapes():
+    with pytest.raises(InputError, match='B must have shape'):
+        as_physical(replace(plant(), B=np.ones((2, 2))))
+    assert controller().set_model(replace(plant(), B=np.ones(3)), 0.0) == 'invalid_model'
+
+
+def test_reject_model_drops_the_model():
+    mpc = controller()
+    assert mpc.reject_model('bad layout') == 'invalid_model'
+    result = mpc.step(0.0, X0, Y0, U0)
+    assert result.status == 'invalid_model' and 'bad layout' in result.detail
+    with pytest.raises(InputError, match='status must be one of'):
+        mpc.reject_model('x', 'broken')
+
+
+def test_disturbance_estimate_makes_the_prediction_offset_free():
+    """A constant unmodelled np drift: after two samples the estimate equals it."""
+    mpc = controller()
+    drift = 0.01                                   # % per sample the model does not know
+    x = X0.copy()
+    for k in range(3):
+        mpc.step(0.02 * k, x, np.concatenate([x, Y0[2:]]), U0)
+        x, _ = plant().step(x, [U0])
+        x = x + [0.0, drift]
+    np.testing.assert_allclose(mpc.w_hat, [0.0, drift], atol=1e-12)

@@ -1,0 +1,310 @@
+"""
+Identifier and predictor nodes in real processes, fed by the test's own sample publisher.
+
+Each test runs on its own ROS_DOMAIN_ID over loopback and waits on matched endpoints and
+message counts, never on sleeps.
+"""
+
+from diagnostic_msgs.msg import DiagnosticArray
+from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.mlos_elm import MLOSELM
+from lpv_ident.identification.prediction import predict, relative_error_pct
+from lpv_ident.ros import model_codec
+from lpv_ident.ros.node_main import EXECUTOR_ENV
+from lpv_ident.ros.qos import MODEL_PUB_QOS, MODEL_SUB_QOS, SAMPLE_PUB_QOS, STREAM_QOS
+from lpv_ident.ros.sample_codec import encode_sample
+import numpy as np
+import pytest
+from ros_helpers import engine_like_rows, NodeProcess, private_domain_id, Probe, ROW_NAMES
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory
+
+pytestmark = pytest.mark.ros
+HORIZON = 5
+
+
+def sample_message(k, row, stream_id=None, stamp_ns=None):
+    """Build the JointState of sample k from an engine_like_rows row."""
+    names, positions = encode_sample(k, dict(zip(ROW_NAMES, row)), stream_id=stream_id)
+    msg = JointState(name=names, position=positions)
+    ns = k * 20_000_000 if stamp_ns is None else stamp_ns
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    return msg
+
+
+def offline_run(rows, k0=0):
+    """Run the core on rows: models per k, and the k+p forecast errors per origin k."""
+    ident = MLOSELM(IdentifierConfig())
+    models = {}
+    for i, row in enumerate(rows):
+        k = k0 + i
+        result = ident.step(k, row[:2], row[2:3], row[3:], t_s=k * 0.02)
+        if result.model is not None:
+            models[k] = result.model
+    errors = {}
+    for k, model in models.items():
+        i = k - k0
+        if i + HORIZON < len(rows):
+            fc = predict(model, rows[i, :2], HORIZON, u0=rows[i, 2:3])
+            actual = np.r_[rows[i + HORIZON, :2], rows[i + HORIZON, 3:]]
+            errors[k] = relative_error_pct(fc.y[HORIZON], actual)
+    return models, errors
+
+
+class Suite:
+    """Identifier + predictor processes and a probe that publishes samples and collects."""
+
+    def __init__(self, tmp_path, identifier_args=(), start_predictor=True, namespace='',
+                 executor=None):
+        self.domain = private_domain_id()
+        self.env = {EXECUTOR_ENV: executor} if executor else {}
+        self.tmp_path = tmp_path
+        self.processes = []
+        self.remap = ['-r', f'__ns:={namespace}'] if namespace else []
+        self.probe = Probe(self.domain, namespace=namespace)
+        node = self.probe.node
+        self.sample_pub = node.create_publisher(JointState, 'sample', SAMPLE_PUB_QOS)
+        self.models = self.probe.collect(Float64MultiArray, 'model', MODEL_SUB_QOS)
+        self.forecasts = self.probe.collect(JointTrajectory, 'forecast', STREAM_QOS)
+        self.errors = self.probe.collect(JointState, 'forecast_error', STREAM_QOS)
+        self.diagnostics = self.probe.collect(DiagnosticArray, 'diagnostics', 10)
+        self.identifier = self.start('identifier_node', list(identifier_args) + self.remap)
+        self.predictor = self.start('predictor_node', self.remap) if start_predictor else None
+
+    def start(self, module, ros_args=()):
+        process = NodeProcess(module, self.domain, ros_args, env=self.env)
+        self.processes.append(process)
+        return process
+
+    def wait_ready(self, n_sample_subscribers):
+        self.probe.wait_subscribers(self.sample_pub, n_sample_subscribers)
+        self.probe.wait_matched('model')
+        if self.predictor is not None:
+            self.probe.wait_matched('forecast')
+            self.probe.wait_matched('forecast_error')
+
+    def publish(self, messages):
+        for msg in messages:
+            self.sample_pub.publish(msg)
+            self.probe.executor.spin_once(timeout_sec=0.001)
+
+    def diagnostics_of(self, node_name):
+        """Return the latest diagnostics key/values of ``node_name``."""
+        for array in reversed(self.diagnostics):
+            status = array.status[0]
+            if status.name.endswith(node_name):
+                return {kv.key: kv.value for kv in status.values}
+        return None
+
+    def close(self):
+        for process in self.processes:
+            process.close()
+        self.probe.close()
+
+
+@pytest.fixture
+def suite(tmp_path):
+    made = []
+
+    def make(**kwargs):
+        made.append(Suite(tmp_path, **kwargs))
+        return made[-1]
+    yield make
+    for s in made:
+        s.close()
+
+
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_every_sample_gets_a_model_and_forecast_errors_match_the_core(suite, executor):
+    s = suite(executor=executor)
+    rows = engine_like_rows(300, seed=11)
+    s.wait_ready(2)
+    s.probe.wait_publishers('forecast_error')
+    s.publish(sample_message(k, row) for k, row in enumerate(rows))
+    models_ref, errors_ref = offline_run(rows)
+    s.probe.spin_until(lambda: len(s.models) == len(models_ref), what='all models')
+    s.probe.spin_until(lambda: len(s.errors) == len(errors_ref), what='all forecast errors')
+    s.probe.spin_until(lambda: len(s.forecasts) == len(models_ref), what='all forecasts')
+    decoded = [model_codec.decode_model(m) for m in s.models]
+    assert [m.k for m in decoded] == sorted(models_ref)
+    for model in decoded:
+        ref = models_ref[model.k]
+        for name in 'ABCD':
+            np.testing.assert_array_equal(getattr(model, name), getattr(ref, name))
+    for msg in s.errors:
+        k = int(msg.position[0])
+        assert msg.name[:2] == ['sample_index', 'horizon'] and msg.position[1] == HORIZON
+        np.testing.assert_array_equal(np.asarray(msg.position[2:]), errors_ref[k])
+    stamps = sorted(f.header.stamp.sec * 10**9 + f.header.stamp.nanosec for f in s.forecasts)
+    assert stamps == [k * 20_000_000 for k in sorted(models_ref)]
+    assert all(len(f.points) == HORIZON for f in s.forecasts)
+    assert s.forecasts[0].points[-1].time_from_start.nanosec == 100_000_000
+
+
+def test_malformed_samples_are_rejected_counted_and_leave_the_state_alone(suite):
+    s = suite(start_predictor=False)
+    rows = engine_like_rows(60, seed=5)
+    s.wait_ready(1)
+    good = [sample_message(k, row) for k, row in enumerate(rows)]
+    bad = []
+    with_nan = sample_message(30, rows[30])
+    with_nan.position[with_nan.name.index('ng_pct')] = np.nan          # non_finite
+    bad.append(with_nan)
+    short = sample_message(30, rows[30])
+    short.position = list(short.position)[:-1]                         # length
+    bad.append(short)
+    renamed = sample_message(30, rows[30])
+    renamed.name = ['sample_index', 'ng', *renamed.name[2:]]           # names
+    bad.append(renamed)
+    bad.append(sample_message(29, rows[29]))                           # duplicate
+    bad.append(sample_message(12, rows[12]))                           # out_of_order
+    bad.append(sample_message(30, rows[30], stamp_ns=29 * 20_000_000))  # stamp_order
+    s.publish(good[:30])
+    s.publish(bad)
+    s.publish(good[30:])
+    models_ref, _ = offline_run(rows)
+    s.probe.spin_until(lambda: len(s.models) == len(models_ref), what='all models')
+    for msg in s.models:
+        model = model_codec.decode_model(msg)
+        np.testing.assert_array_equal(model.A, models_ref[model.k].A)
+    expected = {'rejected.non_finite': '1', 'rejected.length': '1', 'rejected.names': '1',
+                'rejected.duplicate': '1', 'rejected.out_of_order': '1',
+                'rejected.stamp_order': '1', 'rejected_total': '6'}
+
+    def counted():
+        diag = s.diagnostics_of('identifier')
+        return diag is not None and all(diag.get(k) == v for k, v in expected.items())
+    s.probe.spin_until(counted, what='rejections in diagnostics')
+    diag = s.diagnostics_of('identifier')
+    assert diag['models'] == str(len(models_ref))
+    assert diag['P.positive_definite'] == 'True'
+    assert 'stamp_order' in diag['last_errors']
+
+
+def test_identifier_restart_from_saved_state_continues_the_model_sequence(suite, tmp_path):
+    state = tmp_path / 'identifier_state.npz'
+    s = suite(identifier_args=['-p', f'state_file:={state}'], start_predictor=False)
+    rows = engine_like_rows(200, seed=21)
+    models_ref, _ = offline_run(rows)
+    s.wait_ready(1)
+    s.publish(sample_message(k, row, stream_id=3) for k, row in enumerate(rows[:100]))
+    s.probe.spin_until(lambda: len(s.models) == 99, what='first 99 models')
+    assert s.identifier.stop() == 0, s.identifier.output
+    assert state.is_file()
+    s.identifier = s.start('identifier_node', ['-p', f'state_file:={state}'])
+    # The restored identifier offers its latest model at once (transient local).
+    s.probe.spin_until(lambda: len(s.models) == 100, what='restored latest model')
+    assert model_codec.decode_model(s.models[-1]).k == 99
+    s.probe.wait_subscribers(s.sample_pub, 1)
+    s.publish(sample_message(k, row, stream_id=3) for k, row in enumerate(rows[100:], start=100))
+    s.probe.spin_until(lambda: len(s.models) == 200, what='models after the restart')
+    decoded = [model_codec.decode_model(m) for m in s.models[100:]]
+    assert [m.k for m in decoded] == list(range(100, 200))
+    for model in decoded:
+        for name in 'ABCD':
+            np.testing.assert_array_equal(getattr(model, name),
+                                          getattr(models_ref[model.k], name))
+    assert 'restored' in s.identifier.output
+    # The samples kept by the transient-local publisher reached the restored identifier too:
+    # they are older than its state and were rejected, not re-learned.
+
+    def counted():
+        diag = s.diagnostics_of('identifier')
+        return (diag is not None and diag['models'] == '100'
+                and diag['rejected.duplicate'] == '1' and diag['rejected.out_of_order'] == '99')
+    s.probe.spin_until(counted, what='100 new models, the 100 kept samples rejected')
+
+
+def test_late_joining_predictor_gets_the_latest_model_at_once(suite):
+    s = suite(start_predictor=False)
+    rows = engine_like_rows(90, seed=4)
+    s.wait_ready(1)
+    s.publish(sample_message(k, row) for k, row in enumerate(rows[:50]))
+    s.probe.spin_until(lambda: len(s.models) == 49, what='49 models')
+    late = s.probe.collect(Float64MultiArray, 'model_late', MODEL_SUB_QOS)
+    s.probe.node.create_subscription(Float64MultiArray, 'model', late.append, MODEL_SUB_QOS)
+    # The kept history (model_history_depth) arrives at once, the latest model last.
+    s.probe.spin_until(lambda: len(late) == 49, what='kept models for a late subscription')
+    assert [model_codec.decode_model(m).k for m in late] == list(range(1, 50))
+    s.predictor = s.start('predictor_node')
+
+    def predictor_has_models():
+        diag = s.diagnostics_of('predictor')
+        return diag is not None and diag['models'] == '49' and diag['forecasts'] == '49'
+    s.probe.spin_until(predictor_has_models, what='the late predictor holding the 49 models')
+    s.probe.wait_subscribers(s.sample_pub, 2)
+    s.probe.wait_matched('forecast_error')
+    s.publish(sample_message(k, row) for k, row in enumerate(rows[50:], start=50))
+    # The late predictor also got the kept samples (transient local): it scores k = 1..84.
+    s.probe.spin_until(lambda: len(s.errors) == 90 - 1 - HORIZON, what='forecast errors')
+    assert sorted(int(e.position[0]) for e in s.errors) == list(range(1, 90 - HORIZON))
+    s.probe.spin_until(lambda: len(late) == 89, what='the later models, once each')
+    assert [model_codec.decode_model(m).k for m in late] == list(range(1, 90))
+
+
+@pytest.mark.parametrize('module, args, name', [
+    ('identifier_node', ['-p', 'forgetting:=2.0'], 'forgetting'),
+    ('identifier_node', ['-p', 'range_min:=[1.0, 2.0]'], 'range_min'),
+    ('identifier_node', ['-p', 'save_every:=-1'], 'save_every'),
+    ('predictor_node', ['-p', 'horizon:=0'], 'horizon'),
+    ('predictor_node', ['-p', 'sample_period_s:=-0.02'], 'sample_period_s'),
+    ('recorder_node', ['-p', 'storage:=zip'], 'storage'),
+])
+def test_invalid_parameter_stops_the_node_naming_it(module, args, name):
+    from ros_helpers import NodeProcess
+    proc = NodeProcess(module, private_domain_id(), args)
+    try:
+        assert proc.wait() == 2
+        assert name in proc.output and 'invalid parameter' in proc.output
+    finally:
+        proc.close()
+
+
+def test_predictor_rejects_and_counts_malformed_models(suite):
+    s = suite()
+    model_pub = s.probe.node.create_publisher(Float64MultiArray, 'model', MODEL_PUB_QOS)
+    s.probe.wait_subscribers(model_pub, 2)     # the predictor and the probe itself
+    rows = engine_like_rows(60, seed=5)
+    models, _ = offline_run(rows)
+    layout, data = model_codec.encode_model(models[max(models)])
+
+    def message(dims, values):
+        msg = Float64MultiArray(data=[float(v) for v in values])
+        msg.layout.dim = [MultiArrayDimension(label=d.label, size=d.size, stride=d.stride)
+                          for d in dims]
+        return msg
+    with_nan = data.copy()
+    with_nan[6] = np.nan
+    bad_label = list(layout)
+    bad_label[5] = bad_label[5]._replace(label='A[2x2]')
+    for msg in (message(layout, with_nan), message(bad_label, data), message(layout, data)):
+        model_pub.publish(msg)
+
+    def counted():
+        diag = s.diagnostics_of('predictor')
+        return diag is not None and diag['models_rejected'] == '2' and diag['models'] == '1'
+    s.probe.spin_until(counted, what='2 models rejected and 1 taken by the predictor')
+
+
+def test_an_unknown_executor_stops_the_node_naming_it():
+    proc = NodeProcess('identifier_node', private_domain_id(), env={EXECUTOR_ENV: 'fast'})
+    try:
+        assert proc.wait() == 2
+        assert EXECUTOR_ENV in proc.output and "'fast'" in proc.output
+    finally:
+        proc.close()
+
+
+def test_namespace_moves_every_topic(suite):
+    s = suite(namespace='/engine1')
+    rows = engine_like_rows(40, seed=9)
+    s.wait_ready(2)
+    node = s.probe.node
+    s.probe.spin_until(lambda: node.count_publishers('/engine1/forecast_error') == 1,
+                       what='/engine1/forecast_error')
+    assert node.count_publishers('/model') == 0 and node.count_subscribers('/sample') == 0
+    s.publish(sample_message(k, row) for k, row in enumerate(rows))
+    s.probe.spin_until(lambda: len(s.errors) == 39 - HORIZON, what='namespaced errors')
+    s.probe.spin_until(lambda: {'/engine1/identifier', '/engine1/predictor'} <= {
+        a.status[0].name for a in s.diagnostics}, what='namespaced diagnostics')

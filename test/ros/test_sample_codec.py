@@ -1,0 +1,106 @@
+"""Tests for lpv_ident.ros.sample_codec: named sample values, rejection reasons, sequence guard."""
+
+import math
+
+from lpv_ident.ros import sample_codec as sc
+import numpy as np
+import pytest
+
+REQUIRED = ('ng_pct', 'np_pct', 'p3_kpa', 't44_k', 'wf_kgps')
+
+
+def _values(rng):
+    return {'ng_pct': rng.uniform(60, 100), 'np_pct': rng.uniform(95, 105),
+            'p3_kpa': rng.uniform(300, 1500), 't44_k': rng.uniform(800, 1100),
+            'wf_kgps': rng.uniform(0.02, 0.12), 'altitude_m': 1000.0}
+
+
+def test_round_trip_is_exact():
+    rng = np.random.default_rng(1)
+    values = _values(rng)
+    names, positions = sc.encode_sample(123, values, stream_id=77)
+    assert names[:2] == ['sample_index', 'stream_id']
+    decoded = sc.decode_sample(names, positions, stamp_ns=2_460_000_000, required=REQUIRED)
+    assert decoded.k == 123
+    assert decoded.stream_id == 77
+    assert decoded.stamp_ns == 2_460_000_000
+    assert decoded.values == values
+    np.testing.assert_array_equal(decoded.vector(('wf_kgps', 'ng_pct')),
+                                  [values['wf_kgps'], values['ng_pct']])
+
+
+def test_extra_channels_may_be_nan_but_required_may_not():
+    names, positions = sc.encode_sample(5, {'ng_pct': 80.0, 'np_pct': 100.0})
+    names.append('load_kw')
+    positions.append(math.nan)
+    decoded = sc.decode_sample(names, positions, 0, required=('ng_pct',))
+    assert math.isnan(decoded.values['load_kw'])
+    with pytest.raises(sc.SampleError, match='non-finite') as err:
+        sc.decode_sample(names, positions, 0, required=('ng_pct', 'load_kw'))
+    assert err.value.reason == 'non_finite'
+
+
+@pytest.mark.parametrize('names, positions, reason, match', [
+    (['sample_index', 'ng_pct'], [1.0], 'length', '2 names but 1 positions'),
+    (['sample_index', 'ng'], [1.0, 80.0], 'names', "lacks \\['ng_pct'\\]"),
+    (['ng_pct', 'ng_pct'], [80.0, 81.0], 'names', 'repeated'),
+    (['ng_pct'], [80.0], 'names', "lacks \\['sample_index'\\]"),
+    (['sample_index', 'ng_pct'], [1.5, 80.0], 'sample_index', 'integer'),
+    (['sample_index', 'ng_pct'], [-1.0, 80.0], 'sample_index', 'integer'),
+    (['sample_index', 'ng_pct'], [math.nan, 80.0], 'sample_index', 'integer'),
+    (['sample_index', 'ng_pct'], [1.0, math.inf], 'non_finite', 'ng_pct'),
+    (['sample_index', 'stream_id', 'ng_pct'], [1.0, 0.5, 80.0], 'stream_id', 'integer'),
+])
+def test_malformed_samples_are_rejected_with_reason(names, positions, reason, match):
+    with pytest.raises(sc.SampleError, match=match) as err:
+        sc.decode_sample(names, positions, 0, required=('ng_pct',))
+    assert err.value.reason == reason
+
+
+def test_encode_refuses_non_finite_and_bad_index():
+    with pytest.raises(sc.SampleError, match='ng_pct must be finite'):
+        sc.encode_sample(1, {'ng_pct': math.nan})
+    with pytest.raises(sc.SampleError, match='sample_index'):
+        sc.encode_sample(-3, {'ng_pct': 1.0})
+
+
+def test_stamp_conversions():
+    assert sc.seconds_to_ns(1.02) == 1_020_000_000
+    assert sc.ns_to_stamp(1_020_000_001) == (1, 20_000_001)
+    assert sc.stamp_to_ns(*sc.ns_to_stamp(987_654_321_012)) == 987_654_321_012
+    with pytest.raises(sc.InputError, match='stamp_ns'):
+        sc.ns_to_stamp(-1)
+
+
+def _sample(k, stamp_ns, stream_id=None):
+    return sc.DecodedSample(k=k, stamp_ns=stamp_ns, values={}, stream_id=stream_id)
+
+
+@pytest.mark.parametrize('second, reason', [
+    (_sample(3, 40), 'duplicate'),
+    (_sample(2, 50), 'out_of_order'),
+    (_sample(4, 30), 'stamp_order'),
+    (_sample(4, 40), 'stamp_order'),
+])
+def test_sequence_guard_rejects_out_of_sequence(second, reason):
+    guard = sc.SequenceGuard()
+    first = _sample(3, 40)
+    assert guard.check(first) is False
+    guard.commit(first)
+    with pytest.raises(sc.SampleError) as err:
+        guard.check(second)
+    assert err.value.reason == reason
+    assert (guard.last_k, guard.last_stamp_ns) == (3, 40)
+
+
+def test_sequence_guard_recognises_a_new_stream():
+    guard = sc.SequenceGuard()
+    for k in range(5):
+        sample = _sample(k, 10 * k, stream_id=11)
+        assert guard.check(sample) is False
+        guard.commit(sample)
+    restarted = _sample(0, 0, stream_id=12)
+    assert guard.check(restarted) is True
+    guard.commit(restarted)
+    with pytest.raises(sc.SampleError, match='twice'):
+        guard.check(_sample(0, 0, stream_id=12))
