@@ -72,4 +72,5 @@ class TeacherPlant:
 
 def synthetic_config(**changes) -> IdentifierConfig:
     """Return an identifier configuration over the synthetic plant's ranges."""
-    return IdentifierConfig(range_min=RANGES_MIN, range_max=RANGES_MAX).replace(**changes)
+    return IdentifierConfig(range_min=RANGES_MIN, range_max=RANGES_MAX, mode='paper').replace(
+        **changes)

@@ -87,3 +87,55 @@ def linearize(engine: T700Engine, trim: EngineOutputs, t2_k: float, p2_kpa: floa
     engine.x[:] = x0
     return LinearModel(a, b, c, d, x0, u0, y0, tuple(engine.state_names), INPUT_NAMES,
                        OUTPUT_NAMES)
+
+
+#: Outputs of the engine-and-rotor linearization, in the identifier's units.
+PLANT_OUTPUT_NAMES = ('ng_pct', 'np_pct', 'p3_kpa', 't44_k')
+
+
+def linearize_plant(engine: T700Engine, rotor, t2_k: float, p2_kpa: float, pamb_kpa: float,
+                    wf_kgps: float, rel_step: float = 1e-4) -> LinearModel:
+    """
+    Linearize engine plus rotor load about the present engine state with the governor open.
+
+    The identifier's view of the plant (paper Eq. 3): fuel flow ``wf_kgps`` is the only input,
+    the rotor's shaft power follows the power-turbine speed (``rotor.shaft_power_kw``, the
+    frozen flight condition of ``rotor.set_flight``) and its inertia is reflected to the
+    power-turbine shaft (Eq. 47 with the load's inertia). States are the engine's (speeds in
+    rpm, plus the heat-sink lag in K when modelled); outputs NG and NP in percent, P3 in kPa
+    and T4.5 (the identifier's T44) in K. Central differences of ``rel_step``.
+    """
+    rel_step = as_scalar('rel_step', rel_step, low=1e-7, high=0.05)
+    prm = engine.params
+    inertia = rotor.inertia_per_engine_kgm2
+    x0 = engine.x.copy()
+    to_pct = np.array([100.0 / prm.ng_design_rpm, 100.0 / prm.np_design_rpm])
+
+    def evaluate(x, wf):
+        load = rotor.shaft_power_kw(100.0 * x[1] / prm.np_design_rpm)
+        xdot, pt = engine.derivatives(x, wf, t2_k, p2_kpa, pamb_kpa, load, inertia, warm=False,
+                                      rel_tol=TIGHT_REL_TOL)
+        out = engine.outputs(pt, float(x[1]), load, xdot)
+        return np.array(xdot), np.array([out.ng_pct, out.np_pct, out.p3_kpa, out.t45_k])
+
+    _, y0 = evaluate(x0, wf_kgps)
+    nx = x0.size
+    a, c = np.zeros((nx, nx)), np.zeros((len(PLANT_OUTPUT_NAMES), nx))
+    for j in range(nx):
+        h = rel_step * max(abs(x0[j]), 1.0)
+        xp, xm = x0.copy(), x0.copy()
+        xp[j] += h
+        xm[j] -= h
+        fp, yp = evaluate(xp, wf_kgps)
+        fm, ym = evaluate(xm, wf_kgps)
+        a[:, j] = (fp - fm) / (2.0 * h)
+        c[:, j] = (yp - ym) / (2.0 * h)
+    h = rel_step * max(abs(wf_kgps), 1e-3)
+    fp, yp = evaluate(x0, wf_kgps + h)
+    fm, ym = evaluate(x0, wf_kgps - h)
+    b = ((fp - fm) / (2.0 * h))[:, None]
+    d = ((yp - ym) / (2.0 * h))[:, None]
+    engine.x[:] = x0
+    del to_pct
+    return LinearModel(a, b, c, d, x0, np.array([wf_kgps]), y0, tuple(engine.state_names),
+                       ('wf_kgps',), PLANT_OUTPUT_NAMES)

@@ -13,8 +13,31 @@ from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.utils.params_file import load_ros_parameters
 from lpv_ident.utils.validation import as_scalar, check_keys, InputError
 
-MODES = ('paper', 'robust')
+MODES = ('product', 'paper')
 BACKENDS = ('numba', 'numpy')
+PLACEMENTS = ('mirrored', 'random')
+FORGETTING_METHODS = ('directional', 'exponential', 'efra', 'none')
+ESTIMATORS = ('ls', 'iv')
+LINEARIZATIONS = ('local', 'frozen')
+#: Eq. 5 ranges (states, input, outputs: ng %, np %, Wf kg/s, P3 kPa, T44 K) of product mode,
+#: envelopes of a T700-class engine from hover to cruise, 0-4000 m: the default.
+PRODUCT_RANGES = ((80.0, 95.0, 0.01, 400.0, 600.0), (100.0, 105.0, 0.08, 1400.0, 1000.0))
+#: Ranges for paper mode, which has no bias term: np's range is off-centre so that 100 % maps
+#: to 0.6 and the np group can carry the outputs' offsets (docs/identifier.md).
+PAPER_RANGES = ((85.0, 98.0, 0.02, 650.0, 720.0), (95.0, 100.5, 0.056, 1200.0, 900.0))
+
+
+def _integer(name: str, value) -> int:
+    """Return ``value`` as an int, refusing booleans and non-integral numbers."""
+    if isinstance(value, bool):
+        raise InputError(f'{name} must be an integer, got {value!r}')
+    try:
+        number = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f'{name} must be an integer, got {value!r}') from exc
+    if not number.is_integer():
+        raise InputError(f'{name} must be an integer, got {value!r}')
+    return int(number)
 
 
 @dataclass(frozen=True)
@@ -30,29 +53,69 @@ class IdentifierConfig:
 
     ``delta_pct`` is the Eq. 15-16 update threshold in PERCENT of the physical target value:
     the weights are kept when every output's relative a-priori error is below it.
-    ``mode='paper'`` runs Eqs. 13-17 exactly; ``mode='robust'`` adds the opt-in extensions:
-    exponential ``forgetting`` (< 1 discounts old data), the Joseph-form symmetric covariance
-    update, a trace cap ``p_trace_max`` on P, and a reset of P to ``p_reset`` * I if P stops being
-    positive definite. ``backend`` picks the compiled per-sample kernels ('numba', default)
-    or the numpy reference implementation ('numpy'); both compute the same equations.
+    ``backend`` picks the compiled per-sample kernels ('numba', default) or their Python
+    execution ('numpy'; in paper mode the independent numpy reference of Eqs. 10-17).
+
+    ``mode='paper'`` runs Eqs. 10-17 exactly: hidden layer drawn from ``seed`` and
+    ``weight_scale``, ridge start ``ridge_lambda`` (Eq. 14), plain RLS (Eq. 17), the frozen
+    Eq. 9 matrices at alpha(k). ``mode='product'`` (default) is the mode for measured data
+    (docs/identifier.md): a bias group of ``bias_nodes`` hidden nodes multiplying a constant 1
+    (the affine offsets f, g), hidden nodes placed by ``placement`` ('mirrored': pairs of
+    sigmoids of slope +-``slope`` with centres spread over the normalized alpha range;
+    'random': drawn like paper mode), a persistence prior (A = I, B = C = D = 0, offsets =
+    the first sample) with covariance ``prior_variance`` * I, the ``forgetting_method``
+    ('directional' with factor ``forgetting``: Bittanti, Bolzern & Campi 1990; 'exponential'
+    with a Joseph-form update and the trace cap ``p_trace_max``; 'efra': Salgado, Goodwin &
+    Middleton 1988 with ``efra_gain``, ``efra_floor``, ``efra_damping``; 'none'), a first-order
+    prefilter of time constant ``prefilter_tau_s`` on every signal (0 = off), the estimator
+    ``estimator`` ('ls', or 'iv': instrumental variables with regressors delayed by
+    ``iv_delay`` samples as instruments), and the published model ``linearization`` ('local':
+    the first-order expansion of the identified map about the present operating point;
+    'frozen': Eq. 9 at alpha). Model health: a running a-priori error of time constant
+    ``health_tau_s`` must stay below ``health_error_pct`` (percent, per output, or one value
+    for all) after ``warmup_samples`` trained samples, and the spectral radius of A must not
+    exceed ``max_spectral_radius``. Sensor-fault gating: a sample whose
+    a-priori error exceeds ``gate_sigma`` running RMS errors and ``gate_floor_pct`` percent, or
+    whose signal has not changed for ``stuck_samples`` samples, is flagged and not trained on;
+    after ``gate_release_samples`` gated samples in a row the change is accepted (0 = off).
     """
 
     state_names: Tuple[str, ...] = ('ng_pct', 'np_pct')
     input_names: Tuple[str, ...] = ('wf_kgps',)
     output_names: Tuple[str, ...] = ('p3_kpa', 't44_k')
     scheduling_name: str = 'ng_pct'
-    range_min: Tuple[float, ...] = (85.0, 98.0, 0.02, 650.0, 720.0)
-    range_max: Tuple[float, ...] = (95.0, 100.5, 0.056, 1200.0, 900.0)
+    range_min: Tuple[float, ...] = PRODUCT_RANGES[0]
+    range_max: Tuple[float, ...] = PRODUCT_RANGES[1]
     range_margin: float = 0.5
     hidden_per_group: Tuple[int, ...] = (2, 2, 2)
     seed: int = 0
     weight_scale: float = 1.0
     ridge_lambda: float = 1e-8
     delta_pct: float = 0.005
-    mode: str = 'paper'
-    forgetting: float = 1.0
-    p_trace_max: float = 1e10
-    p_reset: float = 1e4
+    mode: str = 'product'
+    bias_nodes: int = 2
+    placement: str = 'mirrored'
+    slope: float = 2.0
+    prior_variance: float = 100.0
+    forgetting_method: str = 'directional'
+    forgetting: float = 0.97
+    efra_gain: float = 0.5
+    efra_floor: float = 0.005
+    efra_damping: float = 0.005
+    p_trace_max: float = 1e4
+    p_reset: float = 10.0
+    prefilter_tau_s: float = 0.2
+    estimator: str = 'ls'
+    iv_delay: int = 10
+    linearization: str = 'local'
+    health_tau_s: float = 2.0
+    health_error_pct: Tuple[float, ...] = (1.0,)
+    max_spectral_radius: float = 1.0
+    warmup_samples: int = 100
+    gate_sigma: float = 8.0
+    gate_floor_pct: float = 1.0
+    stuck_samples: int = 50
+    gate_release_samples: int = 500
     sample_period_s: float = 0.02
     backend: str = 'numba'
 
@@ -62,7 +125,13 @@ class IdentifierConfig:
             object.__setattr__(self, name, tuple(str(v) for v in getattr(self, name)))
         object.__setattr__(self, 'range_min', tuple(float(v) for v in self.range_min))
         object.__setattr__(self, 'range_max', tuple(float(v) for v in self.range_max))
-        object.__setattr__(self, 'hidden_per_group', tuple(int(v) for v in self.hidden_per_group))
+        object.__setattr__(self, 'hidden_per_group', tuple(_integer('hidden_per_group', v)
+                                                            for v in self.hidden_per_group))
+        health = self.health_error_pct
+        health = (health,) if isinstance(health, (int, float)) else health
+        object.__setattr__(self, 'health_error_pct',
+                           tuple(as_scalar('health_error_pct', v, 0.0, None, False)
+                                 for v in health))
         signals = self.signal_names
         if not self.state_names or not self.input_names:
             raise InputError('at least one state and one input are required')
@@ -80,18 +149,36 @@ class IdentifierConfig:
         if len(self.hidden_per_group) != groups or min(self.hidden_per_group) < 1:
             raise InputError(f'hidden_per_group must have {groups} entries >= 1 (one per state '
                              f'and input), got {self.hidden_per_group}')
-        if self.mode not in MODES:
-            raise InputError(f'mode must be one of {MODES}, got {self.mode!r}')
-        if self.backend not in BACKENDS:
-            raise InputError(f'backend must be one of {BACKENDS}, got {self.backend!r}')
-        if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
-            raise InputError(f'seed must be a non-negative integer, got {self.seed!r}')
+        for name, allowed in (('mode', MODES), ('backend', BACKENDS),
+                              ('placement', PLACEMENTS), ('forgetting_method', FORGETTING_METHODS),
+                              ('estimator', ESTIMATORS), ('linearization', LINEARIZATIONS)):
+            if getattr(self, name) not in allowed:
+                raise InputError(f'{name} must be one of {allowed}, got {getattr(self, name)!r}')
+        n_outputs = len(self.state_names) + len(self.output_names)
+        if len(self.health_error_pct) not in (1, n_outputs):
+            raise InputError(f'health_error_pct must have 1 or {n_outputs} entries (one per '
+                             f'output {self.state_names + self.output_names}), got '
+                             f'{len(self.health_error_pct)}')
+        for name, low, high in (('seed', 0, None), ('bias_nodes', 0, 64),
+                                ('iv_delay', 1, 1000), ('warmup_samples', 0, None),
+                                ('stuck_samples', 0, None), ('gate_release_samples', 0, None)):
+            value = _integer(name, getattr(self, name))
+            if value < low or (high is not None and value > high):
+                raise InputError(f'{name} must be an integer in [{low}, '
+                                 f'{"inf" if high is None else high}], got {value}')
+            object.__setattr__(self, name, value)
         # Numbers may come from YAML as strings ('1.0e10' is a string to YAML 1.1): coerce.
         for name, low, high, low_inclusive in (
                 ('range_margin', 0.0, None, True), ('weight_scale', 0.0, None, False),
                 ('ridge_lambda', 0.0, None, False), ('delta_pct', 0.0, None, True),
                 ('forgetting', 0.0, 1.0, False), ('p_trace_max', 0.0, None, False),
-                ('p_reset', 0.0, None, False), ('sample_period_s', 0.0, None, False)):
+                ('p_reset', 0.0, None, False), ('sample_period_s', 0.0, None, False),
+                ('slope', 0.0, None, False), ('prior_variance', 0.0, None, False),
+                ('efra_gain', 0.0, 1.0, False), ('efra_floor', 0.0, None, True),
+                ('efra_damping', 0.0, None, True), ('prefilter_tau_s', 0.0, None, True),
+                ('health_tau_s', 0.0, None, False), ('gate_sigma', 0.0, None, True),
+                ('max_spectral_radius', 0.0, None, False),
+                ('gate_floor_pct', 0.0, None, True)):
             value = as_scalar(name, getattr(self, name), low, high, low_inclusive=low_inclusive)
             object.__setattr__(self, name, value)
 
@@ -101,9 +188,20 @@ class IdentifierConfig:
         return self.state_names + self.input_names + self.output_names
 
     @property
+    def product(self) -> bool:
+        """Return True in product mode."""
+        return self.mode == 'product'
+
+    @property
+    def group_sizes(self) -> Tuple[int, ...]:
+        """Hidden nodes of every multiplying group: states, inputs, then the bias group."""
+        bias = (self.bias_nodes,) if self.product and self.bias_nodes else ()
+        return self.hidden_per_group + bias
+
+    @property
     def n_hidden(self) -> int:
         """Total hidden (and multiplying-layer) nodes L."""
-        return sum(self.hidden_per_group)
+        return sum(self.group_sizes)
 
     def normalizer(self) -> Normalizer:
         """Eq. 5 normalizer over all signals."""

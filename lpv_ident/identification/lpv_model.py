@@ -3,14 +3,16 @@ The LPV state-space model read off MLOS-ELM at one sample (paper Eqs. 8-9).
 
 It converts to physical units too.
 
-Normalized form (Eq. 4/8): ``x_bar(k+1) = A x_bar(k) + B u_bar(k)``,
-``y_bar(k) = C x_bar(k) + D u_bar(k)`` with y = [x, outputs] (the state rows of C, D are the
-constant identity and zero rows of Eq. 8). Because Eq. 5 is affine, the same model in physical
-units carries offsets: ``x(k+1) = A_p x + B_p u + f_p``, ``y = C_p x + D_p u + g_p``.
+Normalized form (Eq. 4/8): ``x_bar(k+1) = A x_bar(k) + B u_bar(k) + f``,
+``y_bar(k) = C x_bar(k) + D u_bar(k) + g`` with y = [x, outputs] (the state rows of C, D are
+the constant identity and zero rows of Eq. 8, those of g zero). The offsets f, g come from
+product mode's bias group and are zero in paper mode (Eq. 4 has none). Because Eq. 5 is
+affine, the same model in physical units carries offsets in either mode:
+``x(k+1) = A_p x + B_p u + f_p``, ``y = C_p x + D_p u + g_p``.
 """
 
 from dataclasses import dataclass
-from typing import Tuple
+from typing import Optional, Tuple
 
 from lpv_ident.identification.normalization import Normalizer
 import numpy as np
@@ -32,6 +34,27 @@ class PhysicalLPVModel:
         x = np.asarray(x, dtype=np.float64)
         u = np.asarray(u, dtype=np.float64)
         return self.A @ x + self.B @ u + self.f, self.C @ x + self.D @ u + self.g
+
+
+@dataclass(frozen=True)
+class ModelHealth:
+    """
+    Whether a consumer should trust a model, and why not (product mode).
+
+    ``valid`` is True when ``reasons`` is empty. Reasons: ``warming_up`` (fewer trained
+    samples than ``warmup_samples``), ``error_high`` (the running a-priori error of an output
+    above ``health_error_pct``), ``covariance`` (P not positive), ``unstable`` (spectral radius
+    of A above ``max_spectral_radius``), ``sensor_fault`` (the sample, or the one before, was
+    gated),
+    ``low_excitation`` (the present operating point is hardly better known than the prior:
+    phi' P phi above half its prior value). ``error_pct`` is the running mean |a-priori error|
+    of every output in percent (time constant ``health_tau_s``), ``excitation`` that ratio.
+    """
+
+    valid: bool
+    reasons: Tuple[str, ...]
+    error_pct: np.ndarray
+    excitation: float
 
 
 @dataclass(slots=True)
@@ -59,6 +82,23 @@ class LPVModel:
     normalizer: Normalizer
     #: Signal that alpha is (a state or input name, Remark 2); '' when the maker did not say.
     scheduling_name: str = ''
+    #: Normalized offsets (n_x and n_y entries); None means zero (paper mode).
+    f: Optional[np.ndarray] = None
+    g: Optional[np.ndarray] = None
+    #: Trust information of product mode; None when the maker gives none (paper mode).
+    health: Optional[ModelHealth] = None
+
+    @property
+    def offsets(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Return the normalized offsets (f, g), zeros when the model has none."""
+        f = self.f if self.f is not None else np.zeros(len(self.state_names))
+        g = self.g if self.g is not None else np.zeros(len(self.y_names))
+        return f, g
+
+    @property
+    def valid(self) -> bool:
+        """Return the health flag; models without health information count as valid."""
+        return self.health is None or self.health.valid
 
     @property
     def y_names(self) -> Tuple[str, ...]:
@@ -74,13 +114,14 @@ class LPVModel:
         Convert to physical units by substituting Eq. 5 into Eq. 4.
 
         With x_bar = (x - c_x)/s_x etc.: A_p = S_x A S_x^-1, B_p = S_x B S_u^-1,
-        f_p = c_x - A_p c_x - B_p c_u, and likewise C_p, D_p, g_p with S_y.
+        f_p = S_x f + c_x - A_p c_x - B_p c_u, and likewise C_p, D_p, g_p with S_y.
         """
         cx, sx, cu, su, cy, sy = self.scales()
+        f, g = self.offsets
         a_p = self.A * sx[:, None] / sx[None, :]
         b_p = self.B * sx[:, None] / su[None, :]
         c_p = self.C * sy[:, None] / sx[None, :]
         d_p = self.D * sy[:, None] / su[None, :]
-        f_p = cx - a_p @ cx - b_p @ cu
-        g_p = cy - c_p @ cx - d_p @ cu
+        f_p = sx * f + cx - a_p @ cx - b_p @ cu
+        g_p = sy * g + cy - c_p @ cx - d_p @ cu
         return PhysicalLPVModel(a_p, b_p, c_p, d_p, f_p, g_p)

@@ -17,21 +17,49 @@ Threshold interpretation: Eq. 15 is evaluated on physical (Eq. 18 de-normalized)
 Two backends compute the same equations: the numpy methods of this class (the readable
 reference) and the compiled kernel
 :func:`lpv_ident.identification.mlos_elm_kernels.sample_step` (default).
+
+Product mode (``config.mode = 'product'``, the default) runs the kernel of
+:mod:`lpv_ident.identification.product_kernels` (bias group, persistence prior, forgetting,
+prefilter, gating, model health); its 'numpy' backend executes that kernel's Python source.
 """
 
 from dataclasses import dataclass
 import json
 from pathlib import Path
-from typing import Dict, Optional, Union
+from typing import Dict, Optional, Tuple, Union
 
 from lpv_ident.identification import mlos_elm_kernels as kernels
+from lpv_ident.identification import product_kernels as product
 from lpv_ident.identification.config import IdentifierConfig
-from lpv_ident.identification.lpv_model import LPVModel
+from lpv_ident.identification.lpv_model import LPVModel, ModelHealth
 from lpv_ident.utils.validation import as_array, InputError
 import numpy as np
 
 REJECT_REASONS = ('wrong_size', 'non_finite', 'out_of_range', 'duplicate', 'out_of_order')
-STATE_FORMAT_VERSION = 1
+STATE_FORMAT_VERSION = 2
+
+
+def mirrored_placement(group_sizes, slope: float):
+    """
+    Seed-free hidden layer: mirrored sigmoid pairs with centres spread over alpha in [-1, 1].
+
+    Each group of n nodes gets n // 2 pairs f(s (a - c)), f(-s (a - c)) with centres c evenly
+    inside [-1, 1] (c = 0 for one pair) and, for odd n, one rising node at 0. A pair sums to 1,
+    so every group can represent a constant coefficient exactly (the persistence prior) and
+    one sigmoid step of slope ``slope`` per pair over the normalized scheduling range.
+    Returns (W, b).
+    """
+    weights, biases = [], []
+    for size in group_sizes:
+        pairs = size // 2
+        centres = np.linspace(-1.0, 1.0, pairs + 2)[1:-1] if pairs else []
+        for centre in centres:
+            weights += [slope, -slope]
+            biases += [-slope * centre, slope * centre]
+        if size % 2:
+            weights.append(slope)
+            biases.append(0.0)
+    return np.array(weights), np.array(biases)
 
 
 @dataclass(slots=True)
@@ -40,7 +68,8 @@ class StepResult:
     What one call of :meth:`MLOSELM.step` did (treat as read-only).
 
     ``accepted`` is False for a rejected sample (``reason`` in :data:`REJECT_REASONS`,
-    ``detail`` says which value); the identifier state is then unchanged. ``trained`` tells
+    ``detail`` says which value); the identifier state is then unchanged. ``gated`` names
+    the signals product mode flagged as faulty in an accepted sample (kept out of training). ``trained`` tells
     whether a training pair (k-1 -> k) existed; ``y_prior`` is the a-priori network output for
     the target ``target`` = [x(k), y(k-1)] in physical units (None for the ridge-initializing
     pair, where no weights existed yet), ``error_pct`` its Eq. 15 relative error, ``updated``
@@ -58,6 +87,7 @@ class StepResult:
     target: Optional[np.ndarray] = None
     error_pct: Optional[np.ndarray] = None
     model: Optional[LPVModel] = None
+    gated: Tuple[str, ...] = ()
 
 
 class MLOSELM:
@@ -76,47 +106,69 @@ class MLOSELM:
         self.nx, self.nu = len(config.state_names), len(config.input_names)
         self.ny = len(config.output_names)
         n_hidden, n_out = config.n_hidden, self.nx + self.ny
-        rng = np.random.default_rng(config.seed)
-        scale = config.weight_scale
-        # Step 1 of Sec. 4: hidden parameters drawn once (uniform in [-scale, scale]), then fixed.
-        drawn_w = rng.uniform(-scale, scale, n_hidden)
-        drawn_b = rng.uniform(-scale, scale, n_hidden)
+        self._product = config.product
+        if self._product and config.placement == 'mirrored':
+            drawn_w, drawn_b = mirrored_placement(config.group_sizes, config.slope)
+        else:
+            rng = np.random.default_rng(config.seed)
+            scale = config.weight_scale
+            # Step 1 of Sec. 4: hidden parameters drawn once (uniform in [-scale, scale]).
+            drawn_w = rng.uniform(-scale, scale, n_hidden)
+            drawn_b = rng.uniform(-scale, scale, n_hidden)
         self.W = drawn_w if W is None else as_array('W', W, n_hidden).copy()
         self.b = drawn_b if b is None else as_array('b', b, n_hidden).copy()
-        # Which regressor (state or input) each hidden node multiplies (Eq. 11).
-        self.group_of_node = np.repeat(np.arange(self.nx + self.nu), config.hidden_per_group)
+        # Which regressor (state, input, or the bias group's constant 1) each hidden node
+        # multiplies (Eq. 11).
+        n_groups = len(config.group_sizes)
+        self.group_of_node = np.repeat(np.arange(n_groups), config.group_sizes)
         self.group_matrix = (self.group_of_node[None, :]
-                             == np.arange(self.nx + self.nu)[:, None]).astype(np.float64)
+                             == np.arange(n_groups)[:, None]).astype(np.float64)
         self.alpha_index = (config.state_names + config.input_names).index(config.scheduling_name)
         # [beta | P] and its copy before the latest training step, updated in place.
         self._weights = np.zeros((n_hidden, n_out + n_hidden))
         self._weights_prior = np.zeros_like(self._weights)
         self._fitted = False
         # Previous accepted sample: normalized [x, u] then physical [x, u, y].
-        self._memory = np.zeros(2 * (self.nx + self.nu) + self.ny)
-        self._z_prev = self._memory[:self.nx + self.nu]
-        self._raw_prev = self._memory[self.nx + self.nu:]
+        if self._product:
+            layout = product.memory_layout(self.nx, self.nu, self.ny, config.iv_delay)
+            self._layout = layout
+            self._memory = np.zeros(layout['total'][0])
+            self._memory_offsets = np.array([layout[name][0] for name in (
+                'zf_prev', 'yf_prev', 'raw_prev', 'zr_prev', 'filt', 'hist', 'err_ewma',
+                'sq_ewma', 'stuck', 'counters')], dtype=np.int64)
+            start, size = layout['raw_prev']
+            self._raw_prev = self._memory[start:start + size]
+        else:
+            self._memory = np.zeros(2 * (self.nx + self.nu) + self.ny)
+            self._z_prev = self._memory[:self.nx + self.nu]
+            self._raw_prev = self._memory[self.nx + self.nu:]
         self.model: Optional[LPVModel] = None
         self.last_k: Optional[int] = None
         self.last_t_s: Optional[float] = None
         self.n_samples = self.n_trained = self.n_updates = self.n_gaps = 0
-        self.n_p_resets = self.n_numerical_skips = 0
+        self.n_p_resets = self.n_numerical_skips = self.n_gated = 0
         self.rejected: Dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         center, half = self.normalizer.center, self.normalizer.half_span
         self._center, self._half_span = center, half
         out_index = np.r_[np.arange(self.nx), self.nx + self.nu + np.arange(self.ny)]
         self._center_out, self._half_out = center[out_index].copy(), half[out_index].copy()
         self._limit = 1.0 + 2.0 * config.range_margin
-        self._robust = config.mode == 'robust'
         self._compiled = config.backend == 'numba'
         self._consts = np.concatenate([self.W, self.b, self.group_of_node.astype(np.float64),
                                        center, half])
-        self._settings = np.array([self.alpha_index, self._limit, config.delta_pct,
-                                   float(self._robust), config.forgetting, config.p_trace_max,
-                                   config.p_reset])
+        if self._product:
+            self._settings = self._product_settings(config)
+            self._step_kernel = product.product_step if self._compiled else (
+                product.product_step.py_func)
+            header = product.HEADER
+        else:
+            self._settings = np.array([self.alpha_index, self._limit, config.delta_pct])
+            header = kernels.HEADER
         sizes = [n_out] * 3 + [self.nx * self.nx, self.nx * self.nu, n_out * self.nx,
                                n_out * self.nu]
-        self._offsets = np.cumsum([kernels.HEADER] + sizes).tolist()
+        if self._product:
+            sizes += [self.nx, n_out, n_out]   # f, g, running a-priori error
+        self._offsets = np.cumsum([header] + sizes).tolist()
 
     # ---------------------------------------------------------------------------- weights
     @property
@@ -151,8 +203,43 @@ class MLOSELM:
         return 1.0 / (1.0 + np.exp(-(self.W * alpha_norm + self.b)))
 
     def regressor(self, z_norm: np.ndarray) -> np.ndarray:
-        """Eq. 11: O = [h_j * (state or input of node j's group)] for normalized [x, u]."""
-        return self.hidden(z_norm[self.alpha_index]) * z_norm[self.group_of_node]
+        """
+        Eq. 11: O = [h_j * (state or input of node j's group)] for normalized [x, u].
+
+        The nodes of product mode's bias group multiply a constant 1.
+        """
+        padded = np.append(np.asarray(z_norm, dtype=np.float64), 1.0)
+        return self.hidden(z_norm[self.alpha_index]) * padded[self.group_of_node]
+
+    @staticmethod
+    def _product_settings(config: IdentifierConfig) -> np.ndarray:
+        """Return the settings vector of :func:`product_kernels.product_step`."""
+        names = config.state_names + config.input_names
+        period = config.sample_period_s
+        pole = float(np.exp(-period / config.prefilter_tau_s)) if config.prefilter_tau_s else 0.0
+        values = {
+            product.S_ALPHA: names.index(config.scheduling_name),
+            product.S_LIMIT: 1.0 + 2.0 * config.range_margin,
+            product.S_DELTA: config.delta_pct,
+            product.S_METHOD: product.METHODS.index(config.forgetting_method),
+            product.S_FORGET: config.forgetting, product.S_TRACE: config.p_trace_max,
+            product.S_RESET: config.p_reset, product.S_EFRA_GAIN: config.efra_gain,
+            product.S_EFRA_FLOOR: config.efra_floor, product.S_EFRA_DAMP: config.efra_damping,
+            product.S_POLE: pole, product.S_IV: float(config.estimator == 'iv'),
+            product.S_IV_DELAY: config.iv_delay,
+            product.S_FROZEN: float(config.linearization == 'frozen'),
+            product.S_HEALTH_DECAY: float(np.exp(-period / config.health_tau_s)),
+            product.S_WARMUP: config.warmup_samples, product.S_GATE_SIGMA: config.gate_sigma,
+            product.S_GATE_FLOOR: config.gate_floor_pct, product.S_STUCK: config.stuck_samples,
+            product.S_RELEASE: config.gate_release_samples,
+            product.S_BIAS: float(config.bias_nodes > 0), product.S_PRIOR: config.prior_variance,
+            product.S_RADIUS: config.max_spectral_radius,
+        }
+        settings = np.zeros(product.S_HEALTH_PCT + len(config.health_error_pct))
+        for index, value in values.items():
+            settings[index] = value
+        settings[product.S_HEALTH_PCT:] = config.health_error_pct
+        return settings
 
     def step(self, k: int, x, u, y, t_s: Optional[float] = None) -> StepResult:
         """
@@ -183,6 +270,8 @@ class MLOSELM:
             return self._reject(k, reason, f'sample index {k} after {last_k}')
         k = int(k)
         train = last_k is not None and k == last_k + 1
+        if self._product:
+            return self._step_product(k, parts, train, t_s)
         if self._compiled and self._fitted:
             out = kernels.sample_step(parts[0], parts[1], parts[2], self._consts,
                                       self._settings, self._weights, self._weights_prior,
@@ -219,6 +308,44 @@ class MLOSELM:
                           y_prior=out[ofs[0]:ofs[1]], target=out[ofs[1]:ofs[2]],
                           error_pct=out[ofs[2]:ofs[3]], model=self.model)
 
+    def _step_product(self, k: int, parts, train: bool, t_s: Optional[float]) -> StepResult:
+        """Product mode: one call of the product kernel, then the bookkeeping of :meth:`step`."""
+        out = self._step_kernel(parts[0], parts[1], parts[2], self._consts, self._settings,
+                                self._weights, self._weights_prior, self._memory,
+                                self._memory_offsets, train)
+        status, outcome = int(out[0]), int(out[1])
+        if status != product.STATUS_OK:
+            return self._reject_value(k, status, np.concatenate(parts))
+        last_k = self.last_k
+        self.n_samples += 1
+        self.last_k = k
+        self.last_t_s = k * self.config.sample_period_s if t_s is None else float(t_s)
+        self._fitted = True
+        gated = ()
+        if outcome == product.OUTCOME_GATED:
+            self.n_gated += 1
+            bits = int(out[4])
+            gated = tuple(name for i, name in enumerate(self.config.signal_names)
+                          if (bits >> i) & 1)
+        elif not train and last_k is not None:
+            self.n_gaps += 1
+        self.model = self._model_from(out, k)
+        if outcome == product.OUTCOME_INITIALIZED:
+            return StepResult(k=k, accepted=True, updated=True, model=self.model)
+        if outcome in (product.OUTCOME_NONE, product.OUTCOME_GATED):
+            return StepResult(k=k, accepted=True, model=self.model, gated=gated)
+        self.n_trained += 1
+        self.n_p_resets += int(out[2])
+        if outcome == product.OUTCOME_UPDATED:
+            self.n_updates += 1
+        elif outcome == product.OUTCOME_DISCARDED:
+            self.n_numerical_skips += 1
+        ofs = self._offsets
+        return StepResult(k=k, accepted=True, trained=True,
+                          updated=outcome == product.OUTCOME_UPDATED,
+                          y_prior=out[ofs[0]:ofs[1]], target=out[ofs[1]:ofs[2]],
+                          error_pct=out[ofs[2]:ofs[3]], model=self.model)
+
     def _reject(self, k, reason: str, detail: str) -> StepResult:
         self.rejected[reason] += 1
         return StepResult(k=k, accepted=False, reason=reason, detail=detail)
@@ -245,7 +372,17 @@ class MLOSELM:
                         C=out[ofs[5]:ofs[6]].reshape(n_out, nx),
                         D=out[ofs[6]:ofs[7]].reshape(n_out, nu), state_names=cfg.state_names,
                         input_names=cfg.input_names, output_names=cfg.output_names,
-                        normalizer=self.normalizer, scheduling_name=cfg.scheduling_name)
+                        normalizer=self.normalizer, scheduling_name=cfg.scheduling_name,
+                        **(self._product_extras(out) if self._product else {}))
+
+    def _product_extras(self, out: np.ndarray) -> dict:
+        """Offsets f, g and the health of a product-mode kernel output."""
+        ofs = self._offsets
+        bits = int(out[5])
+        reasons = tuple(name for bit, name in product.HEALTH_REASONS if bits & bit)
+        health = ModelHealth(valid=not reasons, reasons=reasons,
+                             error_pct=out[ofs[9]:ofs[10]], excitation=float(out[6]))
+        return {'f': out[ofs[7]:ofs[8]], 'g': out[ofs[8]:ofs[9]], 'health': health}
 
     # ---------------------------------------------------------------------------- reference
     def _sample_step_reference(self, raw: np.ndarray, train: bool):
@@ -312,28 +449,12 @@ class MLOSELM:
         self._fitted = True
 
     def _rls_update(self, o_vec: np.ndarray, error: np.ndarray):
-        """Eq. 17 (paper mode) or its forgetting / Joseph / bounded variant (robust)."""
+        """Eq. 17: P(k) = P - P O O^T P / (1 + O^T P O); beta += P(k) O (t - y_hat)."""
         p_prev = self.P
         p_o = p_prev @ o_vec
-        reset = False
-        if not self._robust:
-            # Eq. 17: P(k) = P - P O O^T P / (1 + O^T P O); beta += P(k) O (t - y_hat).
-            gain = p_o / (1.0 + o_vec @ p_o)
-            p_new = p_prev - np.outer(gain, p_o)
-        else:
-            lam = self.config.forgetting
-            gain = p_o / (lam + o_vec @ p_o)
-            # Joseph form (I - K O^T) P (I - K O^T)^T + lam K K^T keeps P symmetric and PSD.
-            i_ko = np.eye(o_vec.size) - np.outer(gain, o_vec)
-            p_new = (i_ko @ p_prev @ i_ko.T + lam * np.outer(gain, gain)) / lam
-            p_new = 0.5 * (p_new + p_new.T)
-            trace = np.trace(p_new)
-            if trace > self.config.p_trace_max:
-                p_new *= self.config.p_trace_max / trace
-            if not np.all(np.diag(p_new) > 0.0):
-                p_new = self.config.p_reset * np.eye(o_vec.size)
-                reset = True
-        return self.beta + np.outer(gain, error), p_new, reset
+        gain = p_o / (1.0 + o_vec @ p_o)
+        p_new = p_prev - np.outer(gain, p_o)
+        return self.beta + np.outer(gain, error), p_new, False
 
     def _write_matrices(self, alpha_norm: float, out: np.ndarray) -> None:
         """Eq. 9: sum each group's beta_jm h_j into the entries of A, B, C, D at alpha."""
@@ -352,16 +473,36 @@ class MLOSELM:
         out[ofs[6]:ofs[7]] = d_full.ravel()
 
     # ---------------------------------------------------------------------------- queries
-    def model_at(self, alpha: float, k: Optional[int] = None, t_s: float = float('nan')
-                 ) -> LPVModel:
-        """Return the LPV model at the physical scheduling value ``alpha`` (current beta)."""
+    def model_at(self, alpha: Optional[float], k: Optional[int] = None,
+                 t_s: float = float('nan')) -> LPVModel:
+        """
+        Return the LPV model at the physical scheduling value ``alpha`` (current beta).
+
+        In product mode the model is taken about the present (filtered) operating point with
+        its scheduling entry set to ``alpha``; ``alpha=None`` keeps the operating point as is.
+        """
         if not self._fitted:
             raise RuntimeError('MLOS-ELM is not fitted yet: it needs two consecutive accepted '
-                               'samples before it has output weights')
+                               'samples (one in product mode) before it has output weights')
         index = self.alpha_index
-        alpha_norm = (float(alpha) - self._center[index]) / self._half_span[index]
+        if alpha is None and not self._product:
+            raise InputError('alpha is required in paper mode')
+        alpha_norm = (float('nan') if alpha is None else
+                      (float(alpha) - self._center[index]) / self._half_span[index])
         out = np.zeros(self._offsets[-1])
-        if self._compiled:
+        if self._product:
+            # about the present (filtered) operating point, its scheduling entry set to alpha
+            start = self._layout['zf_prev'][0]
+            z_op = self._memory[start:start + self.nx + self.nu].copy()
+            if alpha is not None:
+                z_op[index] = alpha_norm
+            function = product.model_and_health if self._compiled else (
+                product.model_and_health.py_func)
+            n_hidden = self.W.size
+            function(self.W, self.b, self._consts[2 * n_hidden:3 * n_hidden], z_op,
+                     self._weights, self.nx, self.nu, self._settings, self._memory,
+                     self._memory_offsets, 0, out)
+        elif self._compiled:
             n_hidden = self.W.size
             kernels.write_matrices(self.W, self.b, self._consts[2 * n_hidden:3 * n_hidden],
                                    alpha_norm, self._weights, self.nx, self.nu, out)
@@ -386,7 +527,8 @@ class MLOSELM:
         """Sample, update and rejection counters."""
         return {'samples': self.n_samples, 'trained': self.n_trained,
                 'updates': self.n_updates, 'gaps': self.n_gaps, 'p_resets': self.n_p_resets,
-                'numerical_skips': self.n_numerical_skips, 'rejected': dict(self.rejected)}
+                'numerical_skips': self.n_numerical_skips, 'gated': self.n_gated,
+                'rejected': dict(self.rejected)}
 
     # ---------------------------------------------------------------------------- persistence
     def save(self, path: Union[str, Path]) -> None:
@@ -419,10 +561,11 @@ class MLOSELM:
         ident.n_samples, ident.n_trained = counters['samples'], counters['trained']
         ident.n_updates, ident.n_gaps = counters['updates'], counters['gaps']
         ident.n_p_resets = counters['p_resets']
+        ident.n_gated = int(counters.get('gated', 0))
         ident.n_numerical_skips = counters['numerical_skips']
         ident.rejected = {reason: int(counters['rejected'].get(reason, 0))
                           for reason in REJECT_REASONS}
         if ident._fitted and ident.last_k is not None:
-            ident.model = ident.model_at(ident._raw_prev[ident.alpha_index], ident.last_k,
-                                         ident.last_t_s)
+            alpha = None if ident._product else ident._raw_prev[ident.alpha_index]
+            ident.model = ident.model_at(alpha, ident.last_k, ident.last_t_s)
         return ident

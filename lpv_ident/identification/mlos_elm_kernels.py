@@ -29,7 +29,7 @@ def sample_step(x, u, y, consts, settings, weights, weights_prior, memory, train
     Validate, normalize, train on the pair (k-1 -> k) and read the model off, for one sample.
 
     ``consts`` = [W, b, group_of_node, center, half_span]; ``settings`` = [alpha_index, limit,
-    delta_pct, robust, forgetting, p_trace_max, p_reset]; ``weights`` = [beta | P] (updated in
+    delta_pct]; ``weights`` = [beta | P] (updated in
     place, previous values copied to ``weights_prior``); ``memory`` = [z_prev, raw_prev].
     Requires fitted weights (the ridge initialization of Eq. 14 is done by the caller).
     """
@@ -75,7 +75,7 @@ def train_pair(w_in, b_in, group, alpha_index, memory, raw, center, half, n_x, n
     n_hidden = weights.shape[0]
     n_reg = n_x + n_u
     n_out = weights.shape[1] - n_hidden
-    delta, robust, lam = settings[2], settings[3] > 0.5, settings[4]
+    delta = settings[2]
     # Eq. 10-11: o_j = f(W_j alpha_bar(k-1) + b_j) * z_bar_group(j)(k-1)
     o_vec = np.empty(n_hidden)
     alpha = memory[alpha_index]
@@ -114,42 +114,11 @@ def train_pair(w_in, b_in, group, alpha_index, memory, raw, center, half, n_x, n
             total += p_old[r, c] * o_vec[c]
         p_o[r] = total
         quad += o_vec[r] * total
-    if not robust:
-        lam = 1.0
-    gain = p_o / (lam + quad)
-    if not robust:
-        # Eq. 17: P(k) = P - P O O^T P / (1 + O^T P O)
-        for r in range(n_hidden):
-            for c in range(n_hidden):
-                p_new[r, c] = p_old[r, c] - gain[r] * p_o[c]
-    else:
-        # Joseph form (I - K O^T) P (I - K O^T)^T + lam K K^T, over lam: symmetric and PSD.
-        i_ko = np.eye(n_hidden)
-        for r in range(n_hidden):
-            for c in range(n_hidden):
-                i_ko[r, c] -= gain[r] * o_vec[c]
-        tmp = np.zeros((n_hidden, n_hidden))
-        for r in range(n_hidden):
-            for m in range(n_hidden):
-                for c in range(n_hidden):
-                    tmp[r, c] += i_ko[r, m] * p_old[m, c]
-        trace = 0.0
-        for r in range(n_hidden):
-            for c in range(r, n_hidden):
-                total = 0.0
-                for m in range(n_hidden):
-                    total += tmp[r, m] * i_ko[c, m]
-                value = (total + lam * gain[r] * gain[c]) / lam
-                p_new[r, c] = value
-                p_new[c, r] = value
-            trace += p_new[r, r]
-        if trace > settings[5]:
-            p_new *= settings[5] / trace
-        for r in range(n_hidden):
-            if not p_new[r, r] > 0.0:
-                out[2] = 1.0
-        if out[2] > 0.0:
-            p_new[:, :] = settings[6] * np.eye(n_hidden)
+    # Eq. 17: P(k) = P - P O O^T P / (1 + O^T P O)
+    gain = p_o / (1.0 + quad)
+    for r in range(n_hidden):
+        for c in range(n_hidden):
+            p_new[r, c] = p_old[r, c] - gain[r] * p_o[c]
     # beta(k) = beta(k-1) + P(k) O (t - y_hat), with P(k) O = gain
     finite = True
     for j in range(n_hidden):
@@ -200,15 +169,15 @@ def write_matrices(w_in, b_in, group, alpha_norm, weights, n_x, n_u, out):
 
 
 @njit(cache=True)
-def propagate(a_mat, b_mat, c_mat, d_mat, x0, u_seq):
-    """Eqs. 19-20 in normalized units: x(j+1) = A x(j) + B u(j), y(j) = C x(j) + D u(j)."""
+def propagate(a_mat, b_mat, c_mat, d_mat, f_vec, g_vec, x0, u_seq):
+    """Eqs. 19-20 in normalized units: x(j+1) = A x(j) + B u(j) + f, y(j) = C x(j) + D u(j) + g."""
     steps, n_x, n_u, n_out = u_seq.shape[0], x0.size, u_seq.shape[1], c_mat.shape[0]
     x_seq = np.empty((steps, n_x))
     y_seq = np.empty((steps, n_out))
     x_seq[0] = x0
     for j in range(steps):
         for r in range(n_out):
-            total = 0.0
+            total = g_vec[r]
             for c in range(n_x):
                 total += c_mat[r, c] * x_seq[j, c]
             for c in range(n_u):
@@ -216,7 +185,7 @@ def propagate(a_mat, b_mat, c_mat, d_mat, x0, u_seq):
             y_seq[j, r] = total
         if j + 1 < steps:
             for r in range(n_x):
-                total = 0.0
+                total = f_vec[r]
                 for c in range(n_x):
                     total += a_mat[r, c] * x_seq[j, c]
                 for c in range(n_u):

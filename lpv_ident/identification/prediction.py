@@ -2,7 +2,7 @@
 k+p prediction with the LPV model of sample k (paper Eqs. 19-20).
 
 The model identified at k is frozen and run forward from the measured state x(k):
-``x(k+j+1) = A x(k+j) + B u(k+j)`` and ``y(k+j) = C x(k+j) + D u(k+j)``, in normalized
+``x(k+j+1) = A x(k+j) + B u(k+j) + f`` and ``y(k+j) = C x(k+j) + D u(k+j) + g``, in normalized
 coordinates, then de-normalized (Eq. 18). Future inputs u(k..k+p) are given, or held at u(k)
 (zero-order hold) when unknown.
 """
@@ -49,8 +49,10 @@ def predict(model: LPVModel, x0, p: int, u_future=None, u0=None) -> Forecast:
     else:
         u_phys = as_array('u_future', u_future, (p + 1, nu))
     cx, sx, cu, su, cy, sy = model.scales()
-    # Eq. 19-20 from x_bar(k) with u_bar(k..k+p), in normalized units (compiled loop).
-    x_bar, y_bar = propagate(model.A, model.B, model.C, model.D, (x0 - cx) / sx,
+    # Eq. 19-20 from x_bar(k) with u_bar(k..k+p), in normalized units (compiled loop); the
+    # offsets f, g of product mode's bias group are zero in paper mode.
+    f, g = model.offsets
+    x_bar, y_bar = propagate(model.A, model.B, model.C, model.D, f, g, (x0 - cx) / sx,
                              (u_phys - cu) / su)
     return Forecast(k=model.k, x=x_bar * sx + cx, y=y_bar * sy + cy, u=u_phys)
 

@@ -22,7 +22,7 @@ from typing import Dict, Optional
 
 from lpv_ident.engine.scenario import Scenario
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
-from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.config import IdentifierConfig, PAPER_RANGES
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.mpc.ltv_mpc import LTVMPC, MPCConfig
 from lpv_ident.utils.validation import as_scalar
@@ -38,7 +38,8 @@ FLIGHT_TIME_S = tuple(8.0 * i for i in range(len(FLIGHT_SPEED_MPS)))
 
 def identifier_config(path: Optional[str] = None, **changes) -> IdentifierConfig:
     """Return the identifier configuration used in the MPC loop (shipped YAML + changes)."""
-    base = IdentifierConfig.from_yaml(path) if path else IdentifierConfig()
+    base = IdentifierConfig.from_yaml(path) if path else IdentifierConfig(
+        mode='paper', range_min=PAPER_RANGES[0], range_max=PAPER_RANGES[1])
     changes.setdefault('delta_pct', MPC_DELTA_PCT)
     return base.replace(**changes)
 

@@ -11,24 +11,32 @@ one section:
 - ``stride``: offset of the section's first value in ``data`` (``data_offset`` is 0).
 
 Sections, in order (n_x states, n_u inputs, n_o further outputs, n_y = n_x + n_o):
-``version`` (1), ``k`` (sample index), ``t_s`` (sample time, s), ``alpha:<signal>`` (scheduling
+``version`` (2), ``k`` (sample index), ``t_s`` (sample time, s), ``alpha:<signal>`` (scheduling
 value, physical), ``alpha_norm``, the normalized model of Eq. 8/9 ``A[nx,nx]``, ``B[nx,nu]``,
-``C[ny,nx]``, ``D[ny,nu]``, the Eq. 5 ranges ``x_range[nx,2]:<states>``,
-``u_range[nu,2]:<inputs>``, ``o_range[no,2]:<outputs>`` (columns d_min, d_max), and the same
-model in physical units ``A_p``, ``B_p``, ``C_p``, ``D_p``, ``f_p[nx]``, ``g_p[ny]`` with
-x(k+1) = A_p x + B_p u + f_p and y = C_p x + D_p u + g_p (y = [states, outputs]).
+``C[ny,nx]``, ``D[ny,nu]`` with its offsets ``f[nx]``, ``g[ny]`` (product mode's bias group;
+zero in paper mode), the Eq. 5 ranges ``x_range[nx,2]:<states>``, ``u_range[nu,2]:<inputs>``,
+``o_range[no,2]:<outputs>`` (columns d_min, d_max), and the same model in physical units
+``A_p``, ``B_p``, ``C_p``, ``D_p``, ``f_p[nx]``, ``g_p[ny]`` with x(k+1) = A_p x + B_p u + f_p
+and y = C_p x + D_p u + g_p (y = [states, outputs]). Models with health information (product
+mode) end with ``valid`` (1 or 0), ``health_bits`` (the reasons as bits, see
+:data:`lpv_ident.identification.product_kernels.HEALTH_REASONS`), ``excitation`` and
+``error_pct[ny]:<y names>`` (running a-priori error, percent). Version 1 messages (no f, g,
+no health) still decode.
 """
 
 from dataclasses import dataclass
 import re
 from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
-from lpv_ident.identification.lpv_model import LPVModel
+from lpv_ident.identification.lpv_model import LPVModel, ModelHealth
 from lpv_ident.identification.normalization import Normalizer
+from lpv_ident.identification.product_kernels import HEALTH_REASONS
 from lpv_ident.utils.validation import InputError
 import numpy as np
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions :func:`decode_model` reads (1: no offsets and no health sections).
+READABLE_VERSIONS = (1, 2)
 _LAYOUT_CACHE: Dict[tuple, List['Dimension']] = {}
 _PARSE_CACHE: Dict[tuple, List['Section']] = {}
 _LABEL = re.compile(r'^(?P<name>[A-Za-z_][A-Za-z0-9_]*)'
@@ -70,11 +78,14 @@ def _labels(model: LPVModel, scheduling: str) -> List[str]:
     ny = nx + no
     return ['version', 'k', 't_s', _label('alpha', (), [scheduling]), 'alpha_norm',
             _label('A', (nx, nx)), _label('B', (nx, nu)), _label('C', (ny, nx)),
-            _label('D', (ny, nu)), _label('x_range', (nx, 2), model.state_names),
+            _label('D', (ny, nu)), _label('f', (nx,)), _label('g', (ny,)),
+            _label('x_range', (nx, 2), model.state_names),
             _label('u_range', (nu, 2), model.input_names),
             _label('o_range', (no, 2), model.output_names),
             _label('A_p', (nx, nx)), _label('B_p', (nx, nu)), _label('C_p', (ny, nx)),
-            _label('D_p', (ny, nu)), _label('f_p', (nx,)), _label('g_p', (ny,))]
+            _label('D_p', (ny, nu)), _label('f_p', (nx,)), _label('g_p', (ny,))] + (
+                ['valid', 'health_bits', 'excitation', _label('error_pct', (ny,), model.y_names)]
+                if model.health is not None else [])
 
 
 def _values(model: LPVModel) -> list:
@@ -83,10 +94,16 @@ def _values(model: LPVModel) -> list:
     norm = model.normalizer
     ranges = np.column_stack([norm.d_min, norm.d_max])
     phys = model.to_physical()
-    return [float(FORMAT_VERSION), float(model.k), float(model.t_s), float(model.alpha),
-            float(model.alpha_norm), model.A, model.B, model.C, model.D, ranges[:nx],
-            ranges[nx:nx + nu], ranges[nx + nu:], phys.A, phys.B, phys.C, phys.D, phys.f,
-            phys.g]
+    f, g = model.offsets
+    values = [float(FORMAT_VERSION), float(model.k), float(model.t_s), float(model.alpha),
+              float(model.alpha_norm), model.A, model.B, model.C, model.D, f, g, ranges[:nx],
+              ranges[nx:nx + nu], ranges[nx + nu:], phys.A, phys.B, phys.C, phys.D, phys.f,
+              phys.g]
+    health = model.health
+    if health is not None:
+        bits = sum(bit for bit, name in HEALTH_REASONS if name in health.reasons)
+        values += [float(health.valid), float(bits), float(health.excitation), health.error_pct]
+    return values
 
 
 def model_sections(model: LPVModel) -> List[Tuple[str, np.ndarray]]:
@@ -118,7 +135,8 @@ def _scheduling_index(model: LPVModel) -> int:
 def encode_model(model: LPVModel) -> Tuple[List[Dimension], np.ndarray]:
     """Return ``(layout, data)``: one :class:`Dimension` per section and the flat float64 data."""
     index = _scheduling_index(model)
-    key = (model.state_names, model.input_names, model.output_names, index)
+    key = (model.state_names, model.input_names, model.output_names, index,
+           model.health is not None)
     layout = _LAYOUT_CACHE.get(key)
     if layout is None:
         layout = []
@@ -191,6 +209,7 @@ _PLAN_CACHE: Dict[tuple, _DecodePlan] = {}
 _NORMALIZER_CACHE: Dict[tuple, Normalizer] = {}
 _REQUIRED = ('version', 'k', 't_s', 'alpha', 'alpha_norm', 'A', 'B', 'C', 'D', 'x_range',
              'u_range', 'o_range')
+_HEALTH = ('valid', 'health_bits', 'excitation', 'error_pct')
 
 
 def _decode_plan(dims) -> _DecodePlan:
@@ -208,9 +227,16 @@ def _decode_plan(dims) -> _DecodePlan:
     outputs = sections['o_range'].signals
     nx, nu, no = len(states), len(inputs), len(outputs)
     shapes = {'A': (nx, nx), 'B': (nx, nu), 'C': (nx + no, nx), 'D': (nx + no, nu),
-              'x_range': (nx, 2), 'u_range': (nu, 2), 'o_range': (no, 2)}
+              'x_range': (nx, 2), 'u_range': (nu, 2), 'o_range': (no, 2), 'f': (nx,),
+              'g': (nx + no,), 'valid': (), 'health_bits': (), 'excitation': (),
+              'error_pct': (nx + no,)}
+    health = [name for name in _HEALTH if name in sections]
+    if health and len(health) != len(_HEALTH):
+        raise InputError(f'model message has only part of the health sections: {health}')
+    if ('f' in sections) != ('g' in sections):
+        raise InputError('model message has only one of the offset sections f, g')
     for name, shape in shapes.items():
-        if sections[name].shape != shape:
+        if name in sections and sections[name].shape != shape:
             raise InputError(f'model section {name} has shape {sections[name].shape}, the '
                              f'signal names need {shape}')
     x_range, u_range, o_range = (sections[n] for n in ('x_range', 'u_range', 'o_range'))
@@ -269,19 +295,30 @@ def _model_from(plan: _DecodePlan, data: np.ndarray, allow_non_finite: bool) -> 
         return values.reshape(sec.shape) if sec.shape else float(values[0])
 
     version = get('version')
-    if version != FORMAT_VERSION:
-        raise InputError(f'model format version {version:g} is not {FORMAT_VERSION}')
+    if version not in READABLE_VERSIONS:
+        raise InputError(f'model format version {version:g} is not one of {READABLE_VERSIONS}')
     k = get('k')
     if k != int(k) or k < 0:
         raise InputError(f'model sample index k must be a non-negative integer, got {k}')
     ranges = (data[plan.ranges].reshape(-1, 2) if plan.ranges is not None else
               np.concatenate([get('x_range'), get('u_range'), get('o_range')], axis=0))
     normalizer = _normalizer(plan.states + plan.inputs + plan.outputs, ranges)
+    offsets = {'f': get('f').copy(), 'g': get('g').copy()} if 'f' in sections else {}
+    health = None
+    if 'valid' in sections:
+        bits = int(get('health_bits'))
+        reasons = tuple(name for bit, name in HEALTH_REASONS if bits & bit)
+        valid = get('valid')
+        if valid not in (0.0, 1.0) or bool(valid) != (not reasons):
+            raise InputError(f'model health is inconsistent: valid = {valid:g} with reasons '
+                             f'{list(reasons)}')
+        health = ModelHealth(valid=bool(valid), reasons=reasons,
+                             error_pct=get('error_pct').copy(), excitation=get('excitation'))
     return LPVModel(k=int(k), t_s=get('t_s'), alpha=get('alpha'), alpha_norm=get('alpha_norm'),
                     A=get('A').copy(), B=get('B').copy(), C=get('C').copy(), D=get('D').copy(),
                     state_names=plan.states, input_names=plan.inputs,
                     output_names=plan.outputs, normalizer=normalizer,
-                    scheduling_name=plan.scheduling)
+                    scheduling_name=plan.scheduling, health=health, **offsets)
 
 
 class SerializedModelDecoder:

@@ -1,0 +1,583 @@
+"""
+Compiled per-sample kernel of MLOS-ELM in product mode (numba).
+
+Product mode keeps the paper's network (Eqs. 10-12: sigmoid hidden layer on alpha, a
+multiplying layer, linear output weights) and its Remark 3 timing, and changes what noisy
+field data needs (docs/identifier.md has the reasons and the measurements):
+
+- a bias group: hidden nodes multiplying a constant 1, so the model carries affine offsets
+  f, g (x(k+1) = A x + B u + f, y = C x + D u + g in normalized units);
+- a persistence prior instead of the ridge start of Eq. 14: beta(0) gives A = I, B = C = D = 0
+  and the first sample's outputs as offsets, with covariance ``prior_variance`` * I;
+- a forgetting method for the update of Eq. 17: directional forgetting (Bittanti, Bolzern &
+  Campi, "Convergence and exponential convergence of identification algorithms with
+  directional forgetting factor", Automatica 26(5), 1990), exponential forgetting in Joseph
+  form with a trace cap, or EFRA (Salgado, Goodwin & Middleton, "Modified least squares
+  algorithm incorporating exponential resetting and forgetting", Int. J. Control 47(2), 1988);
+- the same first-order low-pass prefilter on every signal before training (filtering inputs
+  and outputs alike leaves a linear model unchanged: Ljung, System Identification, 2nd ed.
+  1999, Sec. 14.4) which cuts the measurement noise in the regressors, the cause of the
+  errors-in-variables attenuation of least squares;
+- optionally instrumental variables (regressors ``iv_delay`` samples older as instruments;
+  Soederstroem & Stoica, Instrumental Variable Methods for System Identification, 1983;
+  Ljung 1999 Sec. 11.2), consistent under errors in variables;
+- sensor-fault gating: a sample whose a-priori error exceeds ``gate_sigma`` running RMS errors
+  (an innovation test, as in Kalman-filter measurement gating) and ``gate_floor_pct``, or
+  whose signal is stuck, is flagged and kept out of training;
+- the published model is the local linearization of the identified map about the present
+  operating point (or Eq. 9 frozen at alpha), with a health word for consumers.
+
+Layouts (one float64 vector each): ``consts`` = [W, b, group, center, half_span];
+``settings`` indexed by the ``S_*`` constants; ``weights`` = [beta | P]; ``memory`` indexed
+by :func:`memory_layout`; the output of :func:`product_step` has ``HEADER`` entries
+[status, outcome, p_was_reset, alpha_norm, gated bits, health bits, excitation, spare], then
+y_prior, target, error_pct (n_out each), A, B, C, D (row-major), f (n_x), g (n_out) and the
+running a-priori error (n_out, percent).
+"""
+
+import math
+
+from numba import njit
+import numpy as np
+
+HEADER = 8
+STATUS_OK, STATUS_NON_FINITE, STATUS_OUT_OF_RANGE = 0, 1, 2
+OUTCOME_NONE, OUTCOME_KEPT, OUTCOME_UPDATED, OUTCOME_DISCARDED, OUTCOME_INITIALIZED = range(5)
+OUTCOME_GATED = 5
+METHODS = ('directional', 'exponential', 'efra', 'none')
+(S_ALPHA, S_LIMIT, S_DELTA, S_METHOD, S_FORGET, S_TRACE, S_RESET, S_EFRA_GAIN, S_EFRA_FLOOR,
+ S_EFRA_DAMP, S_POLE, S_IV, S_IV_DELAY, S_FROZEN, S_HEALTH_DECAY, S_WARMUP, S_GATE_SIGMA,
+ S_GATE_FLOOR, S_STUCK, S_RELEASE, S_BIAS, S_PRIOR, S_RADIUS, S_HEALTH_PCT) = range(24)
+#: Health bits of the published model (0 = valid).
+HEALTH_WARMING_UP, HEALTH_ERROR_HIGH, HEALTH_COVARIANCE = 1, 2, 4
+HEALTH_UNSTABLE, HEALTH_SENSOR_FAULT, HEALTH_LOW_EXCITATION = 8, 16, 32
+HEALTH_REASONS = ((HEALTH_WARMING_UP, 'warming_up'), (HEALTH_ERROR_HIGH, 'error_high'),
+                  (HEALTH_COVARIANCE, 'covariance'), (HEALTH_UNSTABLE, 'unstable'),
+                  (HEALTH_SENSOR_FAULT, 'sensor_fault'),
+                  (HEALTH_LOW_EXCITATION, 'low_excitation'))
+#: Time constant of the running innovation scale of the gate, in samples.
+GATE_SCALE_SAMPLES = 500.0
+#: A regressor direction counts as excited when phi' P phi has fallen below this fraction of
+#: its prior value prior_variance * |phi|^2.
+EXCITATION_RATIO = 0.5
+
+
+def memory_layout(n_x: int, n_u: int, n_y: int, iv_delay: int) -> dict:
+    """Return {name: (offset, size)} of the product-mode memory vector."""
+    n_reg, n_sig, n_out = n_x + n_u, n_x + n_u + n_y, n_x + n_y
+    sizes = (('zf_prev', n_reg), ('yf_prev', n_y), ('raw_prev', n_sig), ('zr_prev', n_reg),
+             ('filt', n_sig), ('hist', (iv_delay + 1) * n_reg), ('err_ewma', n_out),
+             ('sq_ewma', n_out), ('stuck', n_sig), ('counters', 6))
+    layout, offset = {}, 0
+    for name, size in sizes:
+        layout[name] = (offset, size)
+        offset += size
+    layout['total'] = (offset, 0)
+    return layout
+
+
+# counters: [filter started, previous sample gated, gated run, trained pairs, history count,
+#            history position]
+C_STARTED, C_PREV_GATED, C_GATED_RUN, C_TRAINED, C_HIST_COUNT, C_HIST_POS = range(6)
+
+
+@njit(cache=True)
+def sigmoid(s):
+    """Eq. 10 activation f(s) = 1/(1 + exp(-s))."""
+    return 1.0 / (1.0 + math.exp(-s))
+
+
+@njit(cache=True)
+def regressor(w_in, b_in, group, z, alpha, out):
+    """Eq. 11 with the bias group: out_j = f(W_j alpha + b_j) * [z, 1]_group(j)."""
+    n_reg = z.size
+    for j in range(w_in.size):
+        g = int(group[j])
+        value = z[g] if g < n_reg else 1.0
+        out[j] = value * sigmoid(w_in[j] * alpha + b_in[j])
+
+
+@njit(cache=True)
+def _outputs(o_vec, weights, n_out, out):
+    for m in range(n_out):
+        total = 0.0
+        for j in range(o_vec.size):
+            total += o_vec[j] * weights[j, m]
+        out[m] = total
+
+
+@njit(cache=True)
+def update_directional(p_mat, phi, mu):
+    """
+    Directional forgetting (Bittanti, Bolzern & Campi 1990), information form.
+
+    R(k) = R(k-1) + eps phi phi^T with eps = mu - (1 - mu)/r, r = phi^T P phi: information is
+    forgotten only along the new regressor, so unexcited directions keep their prior. By
+    Sherman-Morrison P(k) = P - P phi phi^T P / (1/eps + r); returns the gain P(k) phi.
+    """
+    n = phi.size
+    p_phi = p_mat @ phi
+    r = phi @ p_phi
+    if r > 1e-300:
+        eps = mu - (1.0 - mu) / r
+        denominator = 1.0 / eps + r
+        for a in range(n):
+            for c in range(n):
+                p_mat[a, c] -= p_phi[a] * p_phi[c] / denominator
+    for a in range(n):
+        for c in range(a + 1, n):
+            mean = 0.5 * (p_mat[a, c] + p_mat[c, a])
+            p_mat[a, c] = mean
+            p_mat[c, a] = mean
+    return p_mat @ phi
+
+
+@njit(cache=True)
+def update_exponential(p_mat, phi, lam, trace_max):
+    """Exponential forgetting in Joseph form, P scaled down to ``trace_max`` when above it."""
+    n = phi.size
+    p_phi = p_mat @ phi
+    gain = p_phi / (lam + phi @ p_phi)
+    i_ko = np.eye(n) - np.outer(gain, phi)
+    new = (i_ko @ p_mat @ i_ko.T + lam * np.outer(gain, gain)) / lam
+    new = 0.5 * (new + new.T)
+    trace = np.trace(new)
+    if trace > trace_max:
+        new *= trace_max / trace
+    p_mat[:, :] = new
+    return gain
+
+
+@njit(cache=True)
+def update_efra(p_mat, phi, lam, gain_factor, floor, damping):
+    """
+    EFRA (Salgado, Goodwin & Middleton 1988): P bounded above and below.
+
+    K = a P phi / (1 + phi^T P phi); P(k) = P/lam - a P phi phi^T P/(1 + phi^T P phi)
+    + floor I - damping P^2.
+    """
+    n = phi.size
+    p_phi = p_mat @ phi
+    r = phi @ p_phi
+    gain = gain_factor * p_phi / (1.0 + r)
+    new = p_mat / lam - np.outer(gain, p_phi) + floor * np.eye(n) - damping * (p_mat @ p_mat)
+    p_mat[:, :] = 0.5 * (new + new.T)
+    return gain
+
+
+@njit(cache=True)
+def update_plain(p_mat, phi):
+    """Eq. 17 without forgetting: P(k) = P - P phi phi^T P/(1 + phi^T P phi); gain P(k) phi."""
+    p_phi = p_mat @ phi
+    gain = p_phi / (1.0 + phi @ p_phi)
+    p_mat -= np.outer(gain, p_phi)
+    return gain
+
+
+@njit(cache=True)
+def update_iv(p_mat, phi, zeta, lam, trace_max):
+    """
+    Recursive instrumental variables (Ljung 1999 Sec. 11.2) with exponential forgetting.
+
+    K = P zeta/(lam + phi^T P zeta), P(k) = (P - K phi^T P)/lam, capped at ``trace_max``.
+    """
+    p_zeta = p_mat @ zeta
+    gain = p_zeta / (lam + phi @ p_zeta)
+    new = (p_mat - np.outer(gain, phi @ p_mat)) / lam
+    trace = np.trace(new)
+    if trace > trace_max or not trace > 0.0:
+        new *= trace_max / max(abs(trace), 1e-300)
+    p_mat[:, :] = new
+    return gain
+
+
+@njit(cache=True)
+def initialize_prior(w_in, b_in, group, n_x, n_u, bias, prior_variance, y_norm, weights):
+    """
+    Persistence prior: beta such that A = I, B = C = D = 0, f = 0 and g = y(0).
+
+    Each state group's nodes get the least-squares weights that sum its sigmoids to 1 over
+    alpha in [-1.5, 1.5] (exactly 1 for mirrored pairs); so do the bias group's nodes, scaled
+    by the first sample's normalized outputs. P(0) = prior_variance * I.
+    """
+    n_hidden = w_in.size
+    n_out = weights.shape[1] - n_hidden
+    weights[:, :] = 0.0
+    grid = np.linspace(-1.5, 1.5, 61)
+    n_groups = n_x + n_u + (1 if bias else 0)
+    for g in range(n_groups):
+        nodes = np.flatnonzero(group == g)
+        if nodes.size == 0 or (n_x <= g < n_x + n_u):
+            continue
+        basis = np.empty((grid.size, nodes.size))
+        for i in range(grid.size):
+            for c in range(nodes.size):
+                basis[i, c] = sigmoid(w_in[nodes[c]] * grid[i] + b_in[nodes[c]])
+        unit = np.linalg.lstsq(basis, np.ones(grid.size))[0]
+        for c in range(nodes.size):
+            if g < n_x:
+                weights[nodes[c], g] = unit[c]
+            else:
+                for m in range(n_out - n_x):
+                    weights[nodes[c], n_x + m] = unit[c] * y_norm[m]
+    for j in range(n_hidden):
+        weights[j, n_out + j] = prior_variance
+
+
+@njit(cache=True)
+def write_model(w_in, b_in, group, z_op, alpha_index, weights, n_x, n_u, frozen, out, base):
+    """
+    Write A, B, C, D, f, g about the operating point ``z_op`` (normalized [x, u]) at ``base``.
+
+    frozen: Eq. 9 at alpha = z_op[alpha] with the bias group's sums as f, g. local: the
+    first-order expansion of the identified map F(z) = O(z) beta about z_op, i.e. the Eq. 9
+    matrices plus dF/dalpha in the scheduling column, and offsets f, g such that the affine
+    model equals F at z_op. State rows of C, D are the identity and zero (Eq. 8).
+    """
+    n_hidden = w_in.size
+    n_out = weights.shape[1] - n_hidden
+    n_reg = n_x + n_u
+    alpha = z_op[alpha_index]
+    coeff = np.zeros((n_reg + 1, n_out))
+    slope = np.zeros(n_out)
+    value = np.zeros(n_out)
+    for j in range(n_hidden):
+        h = sigmoid(w_in[j] * alpha + b_in[j])
+        g = int(group[j])
+        zz = z_op[g] if g < n_reg else 1.0
+        dh = h * (1.0 - h) * w_in[j]
+        for m in range(n_out):
+            coeff[g, m] += weights[j, m] * h
+            slope[m] += weights[j, m] * dh * zz
+            value[m] += weights[j, m] * h * zz
+    jac = coeff[:n_reg].copy()         # jac[c, m] = dF_m/dz_c
+    if not frozen:
+        for m in range(n_out):
+            jac[alpha_index, m] += slope[m]
+    base_a = base
+    base_b = base_a + n_x * n_x
+    base_c = base_b + n_x * n_u
+    base_d = base_c + n_out * n_x
+    base_f = base_d + n_out * n_u
+    base_g = base_f + n_x
+    for r in range(n_out):
+        if r < n_x:
+            for c in range(n_x):
+                out[base_a + r * n_x + c] = jac[c, r]
+            for c in range(n_u):
+                out[base_b + r * n_u + c] = jac[n_x + c, r]
+            out[base_c + r * n_x + r] = 1.0
+        else:
+            for c in range(n_x):
+                out[base_c + r * n_x + c] = jac[c, r]
+            for c in range(n_u):
+                out[base_d + r * n_u + c] = jac[n_x + c, r]
+        if frozen:
+            offset = coeff[n_reg, r] if n_hidden > 0 else 0.0
+        else:
+            offset = value[r]
+            for c in range(n_reg):
+                offset -= jac[c, r] * z_op[c]
+        if r < n_x:
+            out[base_f + r] = offset
+        else:
+            out[base_g + r] = offset
+
+
+@njit(cache=True)
+def spectral_radius(out, base, n_x):
+    """Largest |eigenvalue| of the n_x x n_x matrix stored row-major at ``base``."""
+    if n_x == 1:
+        return abs(out[base])
+    if n_x == 2:
+        a, b, c, d = out[base], out[base + 1], out[base + 2], out[base + 3]
+        half_trace = 0.5 * (a + d)
+        disc = half_trace * half_trace - (a * d - b * c)
+        if disc >= 0.0:
+            root = math.sqrt(disc)
+            return max(abs(half_trace + root), abs(half_trace - root))
+        return math.sqrt(a * d - b * c)
+    mat = out[base:base + n_x * n_x].copy().reshape(n_x, n_x)
+    return np.max(np.abs(np.linalg.eigvals(mat.astype(np.complex128))))
+
+
+@njit(cache=True)
+def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offsets, train):
+    """
+    One sample in product mode: validate, gate, prefilter, train on (k-1 -> k), write the model.
+
+    ``offsets`` holds the memory offsets of :func:`memory_layout` in its order; ``train`` is
+    False for the first sample of a stream (and after gaps), which only primes.
+    """
+    n_x, n_u, n_y = x.size, u.size, y.size
+    n_reg, n_out, n_sig = n_x + n_u, n_x + n_y, n_x + n_u + n_y
+    n_hidden = weights.shape[0]
+    w_in = consts[:n_hidden]
+    b_in = consts[n_hidden:2 * n_hidden]
+    group = consts[2 * n_hidden:3 * n_hidden]
+    center = consts[3 * n_hidden:3 * n_hidden + n_sig]
+    half = consts[3 * n_hidden + n_sig:3 * n_hidden + 2 * n_sig]
+    alpha_index = int(settings[S_ALPHA])
+    o_zf, o_yf, o_raw, o_zr, o_filt, o_hist, o_err, o_sq, o_stuck, o_cnt = (
+        offsets[0], offsets[1], offsets[2], offsets[3], offsets[4], offsets[5], offsets[6],
+        offsets[7], offsets[8], offsets[9])
+    size_out = (HEADER + 3 * n_out + n_x * n_x + n_x * n_u + n_out * n_x + n_out * n_u + n_x
+                + 2 * n_out)
+    out = np.zeros(size_out)
+    raw = np.empty(n_sig)
+    raw[:n_x] = x
+    raw[n_x:n_reg] = u
+    raw[n_reg:] = y
+    for i in range(n_sig):
+        if not math.isfinite(raw[i]):
+            out[0] = STATUS_NON_FINITE
+            return out
+        if abs((raw[i] - center[i]) / half[i]) > settings[S_LIMIT]:
+            out[0] = STATUS_OUT_OF_RANGE
+    if out[0] != STATUS_OK:
+        return out
+    started = memory[o_cnt + C_STARTED] > 0.5
+    pole = settings[S_POLE]
+    z_raw = np.empty(n_reg)
+    for i in range(n_reg):
+        z_raw[i] = (raw[i] - center[i]) / half[i]
+    o_vec = np.empty(n_hidden)
+    pred = np.empty(n_out)
+    # ---------------------------------------------------------------- sensor-fault gate
+    gated_bits = 0
+    stuck_limit = settings[S_STUCK]
+    for i in range(n_sig):
+        if started and raw[i] == memory[o_raw + i]:
+            memory[o_stuck + i] += 1.0
+        else:
+            memory[o_stuck + i] = 0.0
+        if stuck_limit > 0.0 and memory[o_stuck + i] >= stuck_limit:
+            gated_bits |= 1 << i
+    trained = memory[o_cnt + C_TRAINED]
+    innovation = np.zeros(n_out)
+    gate_ready = train and started and trained >= settings[S_WARMUP]
+    if gate_ready:
+        # states: one step from the previous raw sample; outputs: the output map at this one
+        z_prev = memory[o_zr:o_zr + n_reg].copy()
+        regressor(w_in, b_in, group, z_prev, z_prev[alpha_index], o_vec)
+        _outputs(o_vec, weights, n_out, pred)
+        for m in range(n_x):
+            innovation[m] = z_raw[m] - pred[m]
+        regressor(w_in, b_in, group, z_raw, z_raw[alpha_index], o_vec)
+        _outputs(o_vec, weights, n_out, pred)
+        for m in range(n_x, n_out):
+            signal = n_reg + m - n_x
+            innovation[m] = (raw[signal] - center[signal]) / half[signal] - pred[m]
+        sigma, floor = settings[S_GATE_SIGMA], settings[S_GATE_FLOOR]
+        for m in range(n_out):
+            signal = m if m < n_x else n_reg + m - n_x
+            scale = math.sqrt(memory[o_sq + m])
+            pct = abs(innovation[m] * half[signal] / raw[signal]) * 100.0 if (
+                raw[signal] != 0.0) else abs(innovation[m]) * 100.0
+            if sigma > 0.0 and abs(innovation[m]) > sigma * scale and pct > floor:
+                gated_bits |= 1 << signal
+    if gated_bits:
+        memory[o_cnt + C_GATED_RUN] += 1.0
+        release = settings[S_RELEASE]
+        innovation_only = True
+        for i in range(n_sig):
+            if (gated_bits >> i) & 1 and stuck_limit > 0.0 and memory[o_stuck + i] >= stuck_limit:
+                innovation_only = False
+        if release > 0.0 and innovation_only and memory[o_cnt + C_GATED_RUN] >= release:
+            # A lasting change, not a fault: accept it and rescale the gate.
+            for m in range(n_out):
+                memory[o_sq + m] = innovation[m] * innovation[m]
+            gated_bits = 0
+            memory[o_cnt + C_GATED_RUN] = 0.0
+    else:
+        memory[o_cnt + C_GATED_RUN] = 0.0
+    out[4] = gated_bits
+    if gated_bits:
+        # Keep the sample out of the filter and of training; the next pair is skipped too.
+        memory[o_cnt + C_PREV_GATED] = 1.0
+        out[1] = OUTCOME_GATED
+    else:
+        if gate_ready:
+            decay = 1.0 - 1.0 / GATE_SCALE_SAMPLES
+            for m in range(n_out):
+                memory[o_sq + m] = decay * memory[o_sq + m] + (1.0 - decay) * (
+                    innovation[m] * innovation[m])
+        # ------------------------------------------------------------ prefilter
+        for i in range(n_sig):
+            if started and pole > 0.0:
+                memory[o_filt + i] = pole * memory[o_filt + i] + (1.0 - pole) * raw[i]
+            else:
+                memory[o_filt + i] = raw[i]
+        z_f = np.empty(n_reg)
+        for i in range(n_reg):
+            z_f[i] = (memory[o_filt + i] - center[i]) / half[i]
+        y_f = np.empty(n_y)
+        for i in range(n_y):
+            y_f[i] = (memory[o_filt + n_reg + i] - center[n_reg + i]) / half[n_reg + i]
+        if not started:
+            initialize_prior(w_in, b_in, group, n_x, n_u, settings[S_BIAS] > 0.5,
+                             settings[S_PRIOR], y_f, weights)
+            weights_prior[:, :] = weights
+            out[1] = OUTCOME_INITIALIZED
+        elif train and memory[o_cnt + C_PREV_GATED] < 0.5:
+            out[1] = _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u,
+                            settings, weights, weights_prior, memory, offsets, o_vec, out)
+            memory[o_cnt + C_TRAINED] += 1.0
+        memory[o_cnt + C_PREV_GATED] = 0.0
+        # history of filtered regressors for the instruments (ring buffer)
+        depth = int(settings[S_IV_DELAY]) + 1
+        pos = int(memory[o_cnt + C_HIST_POS])
+        for i in range(n_reg):
+            memory[o_hist + pos * n_reg + i] = z_f[i]
+        memory[o_cnt + C_HIST_POS] = (pos + 1) % depth
+        memory[o_cnt + C_HIST_COUNT] = min(memory[o_cnt + C_HIST_COUNT] + 1.0, depth)
+        for i in range(n_reg):
+            memory[o_zf + i] = z_f[i]
+            memory[o_zr + i] = z_raw[i]
+        for i in range(n_y):
+            memory[o_yf + i] = y_f[i]
+        for i in range(n_sig):
+            memory[o_raw + i] = raw[i]
+        memory[o_cnt + C_STARTED] = 1.0
+    # ---------------------------------------------------------------- model and health
+    z_op = memory[o_zf:o_zf + n_reg].copy()
+    model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memory, offsets,
+                     gated_bits, out)
+    return out
+
+
+@njit(cache=True)
+def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memory, offsets,
+                     gated_bits, out):
+    """Write alpha, the model about the operating point ``z_op`` and its health into ``out``."""
+    n_hidden = w_in.size
+    n_reg = n_x + n_u
+    n_out = weights.shape[1] - n_hidden
+    alpha_index = int(settings[S_ALPHA])
+    o_err, o_cnt = offsets[6], offsets[9]
+    ofs_model = HEADER + 3 * n_out
+    ofs_health = out.size - n_out
+    out[3] = z_op[alpha_index]
+    write_model(w_in, b_in, group, z_op, alpha_index, weights, n_x, n_u,
+                settings[S_FROZEN] > 0.5, out, ofs_model)
+    health = 0
+    if memory[o_cnt + C_TRAINED] < settings[S_WARMUP]:
+        health |= HEALTH_WARMING_UP
+    n_limits = int(settings.size - S_HEALTH_PCT)
+    for m in range(n_out):
+        limit = settings[S_HEALTH_PCT + (m if n_limits > 1 else 0)]
+        out[ofs_health + m] = memory[o_err + m]
+        if memory[o_err + m] > limit:
+            health |= HEALTH_ERROR_HIGH
+    p_mat = weights[:, n_out:]
+    for j in range(n_hidden):
+        if not (p_mat[j, j] > 0.0 and math.isfinite(p_mat[j, j])):
+            health |= HEALTH_COVARIANCE
+    if spectral_radius(out, ofs_model, n_x) > settings[S_RADIUS]:
+        health |= HEALTH_UNSTABLE
+    if gated_bits or memory[o_cnt + C_PREV_GATED] > 0.5:
+        health |= HEALTH_SENSOR_FAULT
+    # excitation of the present operating point: phi' P phi against its prior value
+    o_vec = np.empty(n_hidden)
+    regressor(w_in, b_in, group, z_op, z_op[alpha_index], o_vec)
+    quad = 0.0
+    norm2 = 0.0
+    for a in range(n_hidden):
+        total = 0.0
+        for c in range(n_hidden):
+            total += p_mat[a, c] * o_vec[c]
+        quad += o_vec[a] * total
+        norm2 += o_vec[a] * o_vec[a]
+    ratio = quad / (settings[S_PRIOR] * norm2) if norm2 > 0.0 else 1.0
+    out[6] = ratio
+    if ratio > EXCITATION_RATIO:
+        health |= HEALTH_LOW_EXCITATION
+    out[5] = health
+
+
+@njit(cache=True)
+def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, settings, weights,
+           weights_prior, memory, offsets, o_vec, out):
+    """Eqs. 12, 15-17 on the filtered pair (k-1 -> k); returns the outcome."""
+    n_hidden = w_in.size
+    n_reg = n_x + n_u
+    n_out = weights.shape[1] - n_hidden
+    o_zf, o_yf, o_raw, o_zr, o_hist, o_err, o_cnt = (offsets[0], offsets[1], offsets[2],
+                                                      offsets[3], offsets[5], offsets[6],
+                                                      offsets[9])
+    weights_prior[:, :] = weights
+    # Honest a-priori output (Eq. 12 before the update) from the previous RAW sample, against
+    # the raw target t = [x(k), y(k-1)] (Eq. 15); training uses the filtered pair below.
+    alpha_index = int(settings[S_ALPHA])
+    z_prev = memory[o_zr:o_zr + n_reg].copy()
+    regressor(w_in, b_in, group, z_prev, z_prev[alpha_index], o_vec)
+    decay = settings[S_HEALTH_DECAY]
+    exceeded = False
+    for m in range(n_out):
+        signal = m if m < n_x else n_reg + m - n_x
+        phys = raw[m] if m < n_x else memory[o_raw + signal]
+        total = 0.0
+        for j in range(n_hidden):
+            total += o_vec[j] * weights[j, m]
+        prior = total * half[signal] + center[signal]
+        denominator = phys if phys != 0.0 else half[signal]
+        error = (prior - phys) / denominator * 100.0
+        out[HEADER + m] = prior
+        out[HEADER + n_out + m] = phys
+        out[HEADER + 2 * n_out + m] = error
+        memory[o_err + m] = decay * memory[o_err + m] + (1.0 - decay) * abs(error)
+        if not abs(error) < settings[S_DELTA]:
+            exceeded = True
+    if not exceeded:
+        return OUTCOME_KEPT   # Eq. 16
+    # filtered pair: phi from z_f(k-1), target [x_f(k), y_f(k-1)]
+    phi = np.empty(n_hidden)
+    zp = memory[o_zf:o_zf + n_reg].copy()
+    regressor(w_in, b_in, group, zp, zp[alpha_index], phi)
+    error_vec = np.empty(n_out)
+    for m in range(n_out):
+        target = z_f[m] if m < n_x else memory[o_yf + m - n_x]
+        total = 0.0
+        for j in range(n_hidden):
+            total += phi[j] * weights[j, m]
+        error_vec[m] = target - total
+    p_mat = weights[:, n_out:].copy()
+    method = int(settings[S_METHOD])
+    depth = int(settings[S_IV_DELAY]) + 1
+    use_iv = settings[S_IV] > 0.5 and memory[o_cnt + C_HIST_COUNT] >= depth
+    if use_iv:
+        # instrument: the regressor of the filtered sample iv_delay samples before k-1
+        pos = int(memory[o_cnt + C_HIST_POS])   # the oldest entry of the ring
+        zi = memory[o_hist + pos * n_reg:o_hist + (pos + 1) * n_reg].copy()
+        zeta = np.empty(n_hidden)
+        regressor(w_in, b_in, group, zi, zi[alpha_index], zeta)
+        gain = update_iv(p_mat, phi, zeta, settings[S_FORGET], settings[S_TRACE])
+    elif method == 0:
+        gain = update_directional(p_mat, phi, settings[S_FORGET])
+    elif method == 1:
+        gain = update_exponential(p_mat, phi, settings[S_FORGET], settings[S_TRACE])
+    elif method == 2:
+        gain = update_efra(p_mat, phi, settings[S_FORGET], settings[S_EFRA_GAIN],
+                           settings[S_EFRA_FLOOR], settings[S_EFRA_DAMP])
+    else:
+        gain = update_plain(p_mat, phi)
+    reset = False
+    for j in range(n_hidden):
+        if not p_mat[j, j] > 0.0:
+            reset = True
+    if reset:
+        p_mat[:, :] = settings[S_RESET] * np.eye(n_hidden)
+        out[2] = 1.0
+    finite = True
+    for j in range(n_hidden):
+        for m in range(n_out):
+            value = weights[j, m] + gain[j] * error_vec[m]
+            weights[j, m] = value
+            finite = finite and math.isfinite(value)
+        for c in range(n_hidden):
+            weights[j, n_out + c] = p_mat[j, c]
+            finite = finite and math.isfinite(p_mat[j, c])
+    if not finite:
+        weights[:, :] = weights_prior
+        return OUTCOME_DISCARDED
+    return OUTCOME_UPDATED
