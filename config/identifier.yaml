@@ -32,7 +32,7 @@ identifier:
     ridge_lambda: 1.0e-8      # Eq. 14 (paper mode)
     delta_pct: 0.005          # Eq. 15-16 threshold, in percent of the physical value
     # Product mode: persistence prior P(0) = prior_variance * I (normalized units) ...
-    prior_variance: 100.0
+    prior_variance: 1000.0
     # ... updated with forgetting: directional (factor forgetting), exponential (Joseph form,
     # trace cap p_trace_max), efra (gain, floor, damping) or none.
     forgetting_method: directional
@@ -44,9 +44,11 @@ identifier:
     p_reset: 10.0
     # First-order prefilter on every signal before training (s; 0 = off).
     prefilter_tau_s: 0.2
-    # 'ls' least squares, or 'iv' instrumental variables (instruments iv_delay samples older).
+    # 'ls' least squares, or 'iv' instrumental variables (instruments iv_delay samples older,
+    # exponential forgetting iv_forgetting): consistent under noise, slower to settle.
     estimator: ls
     iv_delay: 10
+    iv_forgetting: 0.9995
     # Published model: 'local' linearization about the operating point, or 'frozen' Eq. 9.
     linearization: local
     # Model health: running a-priori error (time constant health_tau_s) below health_error_pct
@@ -57,11 +59,14 @@ identifier:
     max_spectral_radius: 1.0
     warmup_samples: 100
     # Sensor-fault gating: a-priori error above gate_sigma running RMS errors and above
-    # gate_floor_pct %, or a signal unchanged for stuck_samples samples, is not trained on;
-    # after gate_release_samples gated samples in a row the change is accepted (0 = never).
+    # gate_floor_pct %, or a signal repeating one value for stuck_samples samples (a sensor whose
+    # noise was above stuck_noise_pct %, or while the model expected a move above
+    # gate_floor_pct), is not trained on; after gate_release_samples gated samples in a row the
+    # change is accepted (0 = never).
     gate_sigma: 8.0
     gate_floor_pct: 1.0
     stuck_samples: 50
+    stuck_noise_pct: 0.01
     gate_release_samples: 500
     sample_period_s: 0.02
     backend: numba           # compiled kernels; 'numpy' = their Python execution

@@ -2,8 +2,10 @@
 Command line entry point of the evaluation: ``evaluate --output-dir DIR [options]``.
 
 Runs the paper's Figure 3 scenario at the chosen altitudes with and without 0.2 % noise for
-MLOS-ELM, EME and RLS (see :mod:`lpv_ident.evaluation.experiment`) and writes table1.md,
-table1.csv, report.md and the figures (:mod:`lpv_ident.evaluation.report`) into DIR.
+MLOS-ELM (paper and product mode), EME and RLS (see :mod:`lpv_ident.evaluation.experiment`),
+the robustness studies of :mod:`lpv_ident.evaluation.robustness` (noise and seed sweeps, the
+long run, the two-state plant) and writes table1.md, table1.csv, report.md and the figures
+(:mod:`lpv_ident.evaluation.report`) into DIR.
 """
 
 import argparse
@@ -12,6 +14,7 @@ import sys
 import time
 from typing import List, Optional
 
+from lpv_ident.evaluation import robustness
 from lpv_ident.evaluation.experiment import EvaluationSettings, RANGE_POLICIES, run_evaluation
 from lpv_ident.evaluation.report import targets_markdown, write_report
 from lpv_ident.utils.validation import InputError
@@ -41,8 +44,15 @@ def build_parser() -> argparse.ArgumentParser:
                              'the shipped config/identifier.yaml ranges')
     parser.add_argument('--warmup-s', type=float, default=0.0,
                         help='leave the first seconds out of the statistics (default 0)')
-    parser.add_argument('--no-robust', action='store_true',
-                        help='skip the MLOS-ELM robust-mode run')
+    parser.add_argument('--no-product', action='store_true',
+                        help='skip the MLOS-ELM product-mode runs')
+    parser.add_argument('--seeds', type=int, default=10,
+                        help='noise realizations and hidden-layer seeds of the sweeps (10; 0 = '
+                             'no sweeps)')
+    parser.add_argument('--long-run-flights', type=int, default=10,
+                        help='back-to-back noisy flights of the long run (10 = 30 min; 0 = none)')
+    parser.add_argument('--no-two-state', action='store_true',
+                        help='skip the dynamics check on the two-state plant')
     parser.add_argument('--seed', type=int, default=0, help='noise seed base (0)')
     parser.add_argument('--workers', type=int, default=2, help='processes (2)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -59,14 +69,27 @@ def main(argv: Optional[List[str]] = None) -> int:
         settings = EvaluationSettings(altitudes_m=tuple(args.altitudes), noise=noise,
                                       horizon=args.horizon, seed=args.seed,
                                       duration_s=duration, ranges=args.ranges,
-                                      robust=not args.no_robust, warmup_s=args.warmup_s)
+                                      product=not args.no_product, warmup_s=args.warmup_s)
+        if args.seeds < 0 or args.long_run_flights < 0:
+            raise InputError('--seeds and --long-run-flights must be >= 0')
     except InputError as exc:
         print(f'evaluate: {exc}', file=sys.stderr)
         return 2
     start = time.perf_counter()
     results = run_evaluation(settings, workers=args.workers, progress=not args.no_progress)
-    paths = write_report(results, Path(args.output_dir))
-    print(targets_markdown(results))
+    extras = {}
+    if not args.no_product:
+        if args.seeds and True in noise:
+            extras['noise_sweep'] = robustness.seed_sweep(settings, args.seeds, 'noise',
+                                                          args.workers)
+            extras['placement_sweep'] = robustness.seed_sweep(settings, args.seeds,
+                                                              'placement', args.workers)
+        if args.long_run_flights and True in noise:
+            extras['long_run'] = robustness.long_run(settings, args.long_run_flights)
+        if not args.no_two_state:
+            extras['two_state'] = robustness.two_state_dynamics(settings, args.workers)
+    paths = write_report(results, Path(args.output_dir), extras)
+    print(targets_markdown(results, extras))
     print(f'wrote {", ".join(str(p) for p in paths.values())}')
     print(f'evaluation took {time.perf_counter() - start:.1f} s')
     return 0

@@ -12,9 +12,12 @@ The one-step approximation of Figure 4 is each method's a-priori estimate of the
 target [x(k), y(k-1)] from the data up to k-1 (for MLOS-ELM: the network output of Eq. 12
 before the update of sample k), against the noise-free signals.
 
-Methods: ``MLOS-ELM`` (paper mode, Eqs. 13-17), optionally ``MLOS-ELM robust`` (forgetting,
-Joseph form, trace cap), ``EME`` (fitted once at 1000 m, similarity transformation elsewhere)
-and ``RLS`` (one affine model with forgetting).
+Methods: ``MLOS-ELM paper`` (paper mode, Eqs. 10-17, data ranges: the reproduction column),
+``MLOS-ELM product`` (product mode with the shipped ``config/identifier.yaml``, the mode users
+run), ``EME`` (fitted once at 1000 m, similarity transformation elsewhere) and ``RLS`` (one
+affine model with forgetting). Besides Table 1 every case records the forecast errors against
+the noisy measurement (a secondary metric) and, for the MLOS-ELM runs, the identified dynamics
+at trims of the flight against the simulator's linearization (:mod:`.dynamics`).
 """
 
 from dataclasses import dataclass, field
@@ -29,8 +32,9 @@ from lpv_ident.engine.t700 import T700Engine, T700Params
 from lpv_ident.engine.trim import trim_engine
 from lpv_ident.evaluation.baselines.eme import EMEData, EMEModel, fit_eme
 from lpv_ident.evaluation.baselines.rls import RLSConfig, RLSIdentifier
+from lpv_ident.evaluation.dynamics import identified, plant_truth, relative_error_pct
 from lpv_ident.evaluation.metrics import error_stats, ErrorStats
-from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.config import IdentifierConfig, PAPER_RANGES
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.prediction import predict
@@ -45,6 +49,11 @@ Y_NAMES = STATE_NAMES + OUTPUT_NAMES
 # Normalised LPV entries plotted in Figures 6 and 8 (Eq. 8 names).
 PARAMETER_NAMES = ('a11', 'a12', 'a21', 'a22', 'b1', 'b2',
                    'c31', 'c32', 'c41', 'c42', 'd3', 'd4')
+PAPER = 'MLOS-ELM paper'
+PRODUCT = 'MLOS-ELM product'
+#: Times (s) of the Figure 3 flight at which the identified dynamics are compared with the
+#: simulator's linearization: the 30 m/s hold (50-110 s), once the vehicle has settled.
+DYNAMICS_TIMES_S = (70.0, 90.0, 110.0)
 
 
 @dataclass(frozen=True)
@@ -107,6 +116,7 @@ class MethodRun:
     one_step: np.ndarray
     parameters: Optional[np.ndarray] = None
     info: Dict[str, float] = field(default_factory=dict)
+    models: Dict[int, object] = field(default_factory=dict)   # sample index -> LPVModel
 
 
 @dataclass
@@ -126,6 +136,8 @@ class CaseResult:
     one_step_mask: np.ndarray
     elapsed_s: float = 0.0
     events: Tuple[str, ...] = ()
+    measured_stats: Dict[str, ErrorStats] = field(default_factory=dict)
+    dynamics: List[dict] = field(default_factory=list)
 
 
 def _empty(n: int, width: int = 4) -> np.ndarray:
@@ -140,13 +152,18 @@ def lpv_parameters(model) -> np.ndarray:
 
 
 def run_mlos_elm(data: ScenarioData, config: IdentifierConfig, horizon: int,
-                 name: str = 'MLOS-ELM') -> MethodRun:
-    """Run MLOS-ELM online over the measured samples; forecast k+p at every sample."""
+                 name: str = PAPER, keep=()) -> MethodRun:
+    """
+    Run MLOS-ELM online over the measured samples; forecast k+p at every sample.
+
+    The models of the sample indices in ``keep`` are kept in ``run.models``.
+    """
     n = data.n
     run = MethodRun(name, _empty(n), _empty(n), np.full((n, len(PARAMETER_NAMES)), np.nan))
     elm = MLOSELM(config)
     nx = len(STATE_NAMES)
-    rejected = 0
+    rejected = invalid = 0
+    keep = set(int(k) for k in keep)
     for k in range(n):
         result = elm.step(k, data.x_meas[k], data.u_meas[k], data.y_meas[k],
                           t_s=float(data.t_s[k]))
@@ -161,12 +178,16 @@ def run_mlos_elm(data: ScenarioData, config: IdentifierConfig, horizon: int,
         if model is None:
             continue
         run.parameters[k] = lpv_parameters(model)
+        invalid += not model.valid
+        if k in keep:
+            run.models[k] = model
         if k + horizon < n:
             forecast = predict(model, data.x_meas[k], horizon,
                                u_future=data.u_true[k:k + horizon + 1])
             run.forecast[k + horizon] = forecast.y[-1]
     run.info = {'n_updates': float(elm.n_updates), 'n_rejected': float(rejected),
-                'update_fraction': elm.n_updates / max(elm.n_trained, 1)}
+                'update_fraction': elm.n_updates / max(elm.n_trained, 1),
+                'n_gated': float(elm.n_gated), 'invalid_fraction': invalid / n}
     return run
 
 
@@ -224,6 +245,12 @@ def summarize(data: ScenarioData, runs: Dict[str, MethodRun], warmup_s: float = 
 
     Samples earlier than ``warmup_s`` after the start are left out (default: none).
     """
+    stats, one, mask, one_mask, _ = summarize_all(data, runs, warmup_s)
+    return stats, one, mask, one_mask
+
+
+def summarize_all(data: ScenarioData, runs: Dict[str, MethodRun], warmup_s: float = 0.0):
+    """:func:`summarize` plus the k+p statistics against the noisy measurement."""
     truth = data.y_full_true
     mask = data.t_s >= data.t_s[0] + warmup_s
     one_mask = mask.copy()
@@ -237,7 +264,30 @@ def summarize(data: ScenarioData, runs: Dict[str, MethodRun], warmup_s: float = 
     one = {name: error_stats(run.one_step[one_mask], truth[one_mask], Y_NAMES,
                              data.t_s[one_mask])
            for name, run in runs.items()} if one_mask.any() else {}
-    return stats, one, mask, one_mask
+    measured = np.hstack((data.x_meas, data.y_meas))
+    vs_measured = {name: error_stats(run.forecast[mask], measured[mask], Y_NAMES,
+                                     data.t_s[mask]) for name, run in runs.items()}
+    return stats, one, mask, one_mask, vs_measured
+
+
+def dynamics_rows(data: ScenarioData, run: MethodRun, heat_sink: bool = True) -> List[dict]:
+    """Compare the models kept in ``run`` with the simulator's linearization at those trims."""
+    period = float(np.median(np.diff(data.t_s)))
+    rows = []
+    for k, model in sorted(run.models.items()):
+        truth = plant_truth(float(data.altitude_m), float(round(data.speed_mps[k], 6)),
+                            heat_sink)
+        ident = identified(model, period)
+        rows.append({'method': run.name, 'altitude_m': data.altitude_m, 'noisy': data.noisy,
+                     't_s': float(data.t_s[k]), 'speed_mps': float(data.speed_mps[k]),
+                     'heat_sink': heat_sink, 'valid': bool(model.valid),
+                     'ng_eig_true': truth.ng_eig, 'ng_eig': ident.ng_eig,
+                     'ng_eig_error_pct': relative_error_pct(ident.ng_eig, truth.ng_eig),
+                     'np_eig_true': truth.np_eig, 'np_eig': ident.np_eig,
+                     'np_eig_error_pct': relative_error_pct(ident.np_eig, truth.np_eig),
+                     'ng_gain_true': truth.ng_gain, 'ng_gain': ident.ng_gain,
+                     'ng_gain_error_pct': relative_error_pct(ident.ng_gain, truth.ng_gain)})
+    return rows
 
 
 # ------------------------------------------------------------------------- simulator side
@@ -269,12 +319,27 @@ def scenario_data(run: Dict[str, np.ndarray], altitude_m: float, noisy: bool,
 
 
 def simulate_figure3(altitude_m: float, noisy: bool, noise_pct: float = 0.2, seed: int = 0,
-                     duration_s: float = 0.0) -> ScenarioData:
-    """Fly the paper's Figure 3 scenario at one altitude (duration 0 = the full 180 s)."""
+                     duration_s: float = 0.0, flights: int = 1,
+                     heat_sink: bool = True) -> ScenarioData:
+    """
+    Fly the paper's Figure 3 scenario at one altitude (duration 0 = the full 180 s).
+
+    ``flights`` > 1 flies the profile that many times back to back (noise keeps running).
+    """
     config = SimulatorConfig(scenario='figure3', altitude_m=float(altitude_m), noise=bool(noisy),
                              noise_magnitude=noise_pct / 100.0, seed=int(seed),
-                             duration_s=float(duration_s))
-    simulator = EngineSimulator(config)
+                             duration_s=float(duration_s), heat_sink=bool(heat_sink))
+    scenario = None
+    if flights > 1:
+        one = Scenario.figure3(float(altitude_m))
+        times, speeds = [], []
+        for i in range(int(flights)):
+            start = i * one.end_s
+            for t, v in zip(one.time_s[1 if i else 0:], one.speed_mps[1 if i else 0:]):
+                times.append(start + t)
+                speeds.append(v)
+        scenario = Scenario(times, speeds, [float(altitude_m)] * len(times))
+    simulator = EngineSimulator(config, scenario)
     run = simulator.run()
     failures = [e for e in simulator.events if e.kind in FATAL_EVENTS]
     if failures:
@@ -335,10 +400,12 @@ class EvaluationSettings:
     """
     What to run: cases (altitudes x noise flags), horizon p, noise, and method settings.
 
-    ``ranges``: Eq. 5 normalisation ranges of MLOS-ELM and RLS; 'data' = min/max of the case's
-    measured signals widened by ``range_pad`` of the span (the paper's Eq. 5 convention),
-    'full_scale' = :data:`FULL_SCALE_RANGES` for every case, 'shipped' = the package's
-    ``config/identifier.yaml`` ranges (the ``IdentifierConfig`` defaults).
+    ``ranges``: Eq. 5 normalisation ranges of paper-mode MLOS-ELM and RLS; 'data' = min/max of
+    the case's measured signals widened by ``range_pad`` of the span (the paper's Eq. 5
+    convention), 'full_scale' = :data:`FULL_SCALE_RANGES` for every case, 'shipped' = the
+    paper-mode ranges :data:`~lpv_ident.identification.config.PAPER_RANGES`. Product mode always
+    runs the shipped ``config/identifier.yaml`` (the ``IdentifierConfig`` defaults), as users
+    do; ``product=False`` leaves it out. ``heat_sink=False`` flies the two-state plant.
     ``duration_s`` = 0 flies the whole 180 s of Figure 3. ``warmup_s`` leaves the first
     seconds out of the statistics (default 0: every sample counts, start-up of the online
     identifiers included).
@@ -352,9 +419,8 @@ class EvaluationSettings:
     duration_s: float = 0.0
     ranges: str = 'data'
     range_pad: float = 0.05
-    robust: bool = True
-    robust_forgetting: float = 0.999
-    robust_p_trace_max: float = 1.0e4
+    product: bool = True
+    heat_sink: bool = True
     rls_forgetting: float = 0.995
     eme_altitude_m: float = 1000.0
     warmup_s: float = 0.0
@@ -376,7 +442,6 @@ class EvaluationSettings:
             raise InputError(f'ranges must be one of {RANGE_POLICIES}, got {self.ranges!r}')
         as_scalar('range_pad', self.range_pad, 0.0, 1.0)
         as_scalar('warmup_s', self.warmup_s, 0.0, 100.0)
-        as_scalar('robust_forgetting', self.robust_forgetting, 0.0, 1.0, low_inclusive=False)
         as_scalar('rls_forgetting', self.rls_forgetting, 0.0, 1.0, low_inclusive=False)
 
     def cases(self) -> Tuple[Tuple[float, bool], ...]:
@@ -386,7 +451,8 @@ class EvaluationSettings:
 
 def identifier_config(data: ScenarioData, settings: EvaluationSettings) -> IdentifierConfig:
     """Return the paper-mode identifier configuration of one case (ranges per the policy)."""
-    base = IdentifierConfig(sample_period_s=float(np.median(np.diff(data.t_s))))
+    base = IdentifierConfig(mode='paper', range_min=PAPER_RANGES[0], range_max=PAPER_RANGES[1],
+                            sample_period_s=float(np.median(np.diff(data.t_s))))
     if settings.ranges == 'data':
         rows = np.hstack((data.x_meas, data.u_meas, data.y_meas))
         return base.with_ranges(Normalizer.from_data(base.signal_names, rows,
@@ -397,26 +463,39 @@ def identifier_config(data: ScenarioData, settings: EvaluationSettings) -> Ident
     return base.replace(range_min=list(low), range_max=list(high))
 
 
+def product_config(data: ScenarioData) -> IdentifierConfig:
+    """Return the product-mode configuration users run: the shipped defaults."""
+    return IdentifierConfig(sample_period_s=float(np.median(np.diff(data.t_s))))
+
+
+def case_seed(altitude_m: float, noisy: bool, seed: int) -> int:
+    """Return the noise seed of one Table 1 case for the evaluation seed ``seed``."""
+    return seed * 100003 + int(round(altitude_m)) * 2 + int(noisy)
+
+
 def evaluate_case(altitude_m: float, noisy: bool, settings: EvaluationSettings,
                   eme: EMEModel) -> CaseResult:
     """Simulate one case and run every method on it."""
     start = time.perf_counter()
-    index = int(round(altitude_m)) * 2 + int(noisy)
-    data = simulate_figure3(altitude_m, noisy, settings.noise_pct, settings.seed * 100003 + index,
-                            settings.duration_s)
+    data = simulate_figure3(altitude_m, noisy, settings.noise_pct,
+                            case_seed(altitude_m, noisy, settings.seed), settings.duration_s,
+                            heat_sink=settings.heat_sink)
     horizon = int(settings.horizon)
     config = identifier_config(data, settings)
-    runs = {'MLOS-ELM': run_mlos_elm(data, config, horizon)}
-    if settings.robust:
-        robust = config.replace(mode='robust', forgetting=settings.robust_forgetting,
-                                p_trace_max=settings.robust_p_trace_max)
-        runs['MLOS-ELM robust'] = run_mlos_elm(data, robust, horizon, 'MLOS-ELM robust')
+    keep = [int(np.argmin(np.abs(data.t_s - t))) for t in DYNAMICS_TIMES_S
+            if t <= data.t_s[-1]]
+    runs = {PAPER: run_mlos_elm(data, config, horizon, PAPER, keep)}
+    if settings.product:
+        runs[PRODUCT] = run_mlos_elm(data, product_config(data), horizon, PRODUCT, keep)
     runs['EME'] = run_eme(data, eme, horizon)
     runs['RLS'] = run_rls(data, RLSConfig(forgetting=settings.rls_forgetting), horizon, config)
-    stats, one_step, mask, one_mask = summarize(data, runs, settings.warmup_s)
+    stats, one_step, mask, one_mask, measured = summarize_all(data, runs, settings.warmup_s)
+    dynamics = [row for name in (PAPER, PRODUCT) if name in runs
+                for row in dynamics_rows(data, runs[name], settings.heat_sink)]
     return CaseResult(float(altitude_m), bool(noisy), horizon, settings.warmup_s, data.t_s,
                       data.y_full_true, runs,
-                      stats, one_step, mask, one_mask, time.perf_counter() - start, data.events)
+                      stats, one_step, mask, one_mask, time.perf_counter() - start, data.events,
+                      measured, dynamics)
 
 
 def _evaluate_job(job) -> CaseResult:

@@ -2,17 +2,19 @@
 Write the evaluation report: tables, targets and figures.
 
 Table 1 in Markdown and CSV with the paper's numbers beside ours, the Figure 4 one-step
-table, the four targets of issue 5 with measured values, and PNG figures mirroring the paper's
-Figures 4-8. Figures use matplotlib's object API on the Agg canvas (no pyplot, no global
+table, the forecast errors against the noisy measurement, the identified dynamics against the
+simulator's linearization, the seed sweeps and the long run, the targets of the product mode
+(issue 14) and of paper mode (issue 5) with measured values, and PNG figures mirroring the
+paper's Figures 4-8. Figures use matplotlib's object API on the Agg canvas (no pyplot, no global
 backend state), so the module works headless and in worker processes.
 """
 
 import csv
 from pathlib import Path
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 from lpv_ident.evaluation import paper_table1
-from lpv_ident.evaluation.experiment import CaseResult, PARAMETER_NAMES, Y_NAMES
+from lpv_ident.evaluation.experiment import CaseResult, PAPER, PARAMETER_NAMES, PRODUCT, Y_NAMES
 from lpv_ident.evaluation.metrics import ERROR_TYPES, relative_errors_pct
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -23,10 +25,9 @@ TITLES = {'ng_pct': 'GT rotor speed ng (%)', 'np_pct': 'PT rotor speed np (%)',
           'p3_kpa': 'compressor exit pressure P3 (kPa)', 't44_k': 'PT inlet temperature T44 (K)'}
 ERROR_LABELS = {'average': 'Average error', 'maximum': 'Maximum error',
                 'std': 'Standard deviation'}
-COLORS = {'MLOS-ELM': 'tab:blue', 'MLOS-ELM robust': 'tab:cyan', 'EME': 'tab:red',
-          'RLS': 'tab:green'}
+COLORS = {PAPER: 'tab:blue', PRODUCT: 'tab:purple', 'EME': 'tab:red', 'RLS': 'tab:green'}
 # baselines drawn first, MLOS-ELM on top
-_DRAW_ORDER = {'EME': 0, 'RLS': 1, 'MLOS-ELM robust': 2, 'MLOS-ELM': 3}
+_DRAW_ORDER = {'EME': 0, 'RLS': 1, PAPER: 2, PRODUCT: 3}
 NOISE_LIMIT_PCT = 1.1
 ONE_STEP_LIMIT_PCT = 0.18
 
@@ -85,7 +86,7 @@ def _column_groups(results: Sequence[CaseResult]) -> List[tuple]:
     groups = []
     for method in _methods(results):
         groups.append((f'{method} (ours)', 'ours', method))
-        kin = {'MLOS-ELM': 'DD-LPV', 'EME': 'EME'}.get(method)
+        kin = {PAPER: 'DD-LPV', 'EME': 'EME'}.get(method)
         if kin is not None:
             groups.append((f'{kin} (paper)', 'paper', kin))
     return groups
@@ -161,8 +162,8 @@ def info_table(results: Sequence[CaseResult]) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def evaluate_targets(results: Sequence[CaseResult], method: str = 'MLOS-ELM') -> List[dict]:
-    """Check the issue's four targets for ``method``; each entry: target, measured, passed."""
+def evaluate_targets(results: Sequence[CaseResult], method: str = PAPER) -> List[dict]:
+    """Check issue 5's four targets for ``method``; each entry: target, measured, passed."""
     checks = []
     cases = [r for r in _cases_sorted(results) if method in r.stats]
     lost = {'EME': [], 'RLS': []}
@@ -218,15 +219,196 @@ def evaluate_targets(results: Sequence[CaseResult], method: str = 'MLOS-ELM') ->
     return checks
 
 
-def targets_markdown(results: Sequence[CaseResult]) -> str:
-    """Markdown list of the targets for every MLOS-ELM variant present."""
+#: Issue 14's limits for the product mode.
+PRODUCT_NOISY_MAX_PCT = 0.5
+PRODUCT_LONG_RUN_RATIO = 1.2
+PRODUCT_RLS_AVERAGES_WON = 30
+EIG_LIMIT_CLEAN_PCT, EIG_LIMIT_NOISY_PCT, GAIN_LIMIT_CLEAN_PCT = 10.0, 25.0, 10.0
+ONE_STEP_PAPER_MAX_PCT = {'p3_kpa': 0.18, 't44_k': 0.12}
+
+
+def _fmt(values: Dict[str, float], digits: int = 4) -> str:
+    return ', '.join(f'{LABELS[n]} {values[n]:.{digits}f}' for n in Y_NAMES)
+
+
+def _paper_average(noisy: bool, pick) -> Dict[str, float]:
+    """Per output, ``pick`` (min or max) of the paper's DD-LPV averages over its altitudes."""
+    rows = [paper_table1.paper_errors(a, noisy, 'average', 'DD-LPV')
+            for a in paper_table1.ALTITUDES_M]
+    return {n: pick(row[n] for row in rows) for n in Y_NAMES}
+
+
+def _dynamics_check(rows: List[dict], noisy: bool, label: str) -> List[dict]:
+    picked = [r for r in rows if r['method'] == PRODUCT and r['noisy'] == noisy]
+    if not picked:
+        return []
+    eig = max(abs(r['ng_eig_error_pct']) for r in picked)
+    limit = EIG_LIMIT_NOISY_PCT if noisy else EIG_LIMIT_CLEAN_PCT
+    checks = [{'target': f'{label}, {"with" if noisy else "without"} noise: NG-mode eigenvalue '
+                         f'within {limit:g} % of the linearization at every trim',
+               'measured': f'worst {eig:.1f} % over {len(picked)} trims (median '
+                           f'{np.median([abs(r["ng_eig_error_pct"]) for r in picked]):.1f} %)',
+               'passed': eig <= limit}]
+    if not noisy:
+        gain = max(abs(r['ng_gain_error_pct']) for r in picked)
+        checks.append({'target': f'{label}, without noise: gain d(NG)/d(Wf) within '
+                                 f'{GAIN_LIMIT_CLEAN_PCT:g} %',
+                       'measured': f'worst {gain:.1f} %', 'passed': gain <= GAIN_LIMIT_CLEAN_PCT})
+    return checks
+
+
+def product_targets(results: Sequence[CaseResult], extras: dict) -> List[dict]:
+    """Check issue 14's targets for the product mode; each entry: target, measured, passed."""
+    cases = [r for r in _cases_sorted(results) if PRODUCT in r.stats]
+    noisy = [r for r in cases if r.noisy]
+    clean = [r for r in cases if not r.noisy]
+    sweep = extras.get('noise_sweep') or []
+    checks = []
+    if noisy:
+        worst_max = {n: max([r.stats[PRODUCT].get('maximum')[n] for r in noisy]
+                            + [s.stats.get('maximum')[n] for s in sweep]) for n in Y_NAMES}
+        scope = f'Table 1 noise and {len({s.seed for s in sweep})} more noise realizations' if (
+            sweep) else 'the Table 1 noise realization'
+        checks.append({'target': f'with noise, k+5 maximum <= {PRODUCT_NOISY_MAX_PCT} % for every '
+                                 f'output and altitude ({scope})',
+                       'measured': 'worst ' + _fmt(worst_max, 3) + ' %',
+                       'passed': all(v <= PRODUCT_NOISY_MAX_PCT for v in worst_max.values())})
+        limit = _paper_average(True, max)
+        worst_avg = {n: max([r.stats[PRODUCT].get('average')[n] for r in noisy]
+                            + [s.stats.get('average')[n] for s in sweep]) for n in Y_NAMES}
+        checks.append({'target': 'with noise, k+5 averages <= the paper\'s noisy averages ('
+                                 + _fmt(limit) + ' %)',
+                       'measured': 'worst ' + _fmt(worst_avg) + ' %',
+                       'passed': all(worst_avg[n] <= limit[n] for n in Y_NAMES)})
+    if clean:
+        limit = _paper_average(False, min)
+        worst_avg = {n: max(r.stats[PRODUCT].get('average')[n] for r in clean) for n in Y_NAMES}
+        checks.append({'target': 'without noise, k+5 averages <= the paper\'s best altitude ('
+                                 + _fmt(limit) + ' %)',
+                       'measured': 'worst ' + _fmt(worst_avg) + ' %',
+                       'passed': all(worst_avg[n] <= limit[n] for n in Y_NAMES)})
+        sea = [r for r in clean if r.altitude_m == 0 and PRODUCT in r.one_step_stats]
+        if sea:
+            one = sea[0].one_step_stats[PRODUCT].get('maximum')
+            checks.append({'target': 'without noise, one-step (Figure 4) maxima at 0 m <= the '
+                                     'paper\'s (P3 0.18 %, T44 0.12 %)',
+                           'measured': _fmt(one) + ' %',
+                           'passed': all(one[n] <= v for n, v in ONE_STEP_PAPER_MAX_PCT.items())})
+    long = extras.get('long_run')
+    if long is not None and len(long.flights) > 1:
+        first, last = long.flights[0], long.flights[-1]
+        ratios = (last.average[2] / first.average[2], last.maximum[2] / first.maximum[2])
+        checks.append({'target': f'long run ({len(long.flights)} flights, noisy, '
+                                 f'{long.altitude_m:g} m): last flight\'s P3 average and maximum '
+                                 f'within {PRODUCT_LONG_RUN_RATIO}x the first\'s',
+                       'measured': f'average {first.average[2]:.4f} -> {last.average[2]:.4f} % '
+                                   f'({ratios[0]:.2f}x), maximum {first.maximum[2]:.3f} -> '
+                                   f'{last.maximum[2]:.3f} % ({ratios[1]:.2f}x)',
+                       'passed': max(ratios) <= PRODUCT_LONG_RUN_RATIO})
+    rls = [r for r in cases if 'RLS' in r.stats]
+    if rls:
+        won_max = [(r, n) for r in rls if r.noisy for i, n in enumerate(Y_NAMES)
+                   if r.stats[PRODUCT].maximum[i] < r.stats['RLS'].maximum[i]]
+        n_max = sum(1 for r in rls if r.noisy) * len(Y_NAMES)
+        checks.append({'target': 'beats RLS on every noisy maximum',
+                       'measured': f'{len(won_max)}/{n_max} won',
+                       'passed': n_max > 0 and len(won_max) == n_max})
+        won_avg = sum(1 for r in rls for i in range(len(Y_NAMES))
+                      if r.stats[PRODUCT].average[i] < r.stats['RLS'].average[i])
+        total = len(rls) * len(Y_NAMES)
+        checks.append({'target': f'beats RLS on at least {PRODUCT_RLS_AVERAGES_WON} of 40 '
+                                 'averages',
+                       'measured': f'{won_avg}/{total} won',
+                       'passed': won_avg >= min(PRODUCT_RLS_AVERAGES_WON, total)})
+    eme = [r for r in cases if 'EME' in r.stats]
+    if eme:
+        cells = [(getattr(r.stats[PRODUCT], t)[i] < getattr(r.stats['EME'], t)[i])
+                 for r in eme for t in ERROR_TYPES for i in range(len(Y_NAMES))]
+        checks.append({'target': 'beats EME in every cell (average, maximum, standard deviation)',
+                       'measured': f'{sum(cells)}/{len(cells)} won',
+                       'passed': all(cells)})
+    rows = [row for r in cases for row in r.dynamics]
+    checks += _dynamics_check(rows, False, 'default plant')
+    checks += _dynamics_check(rows, True, 'default plant')
+    two = extras.get('two_state') or []
+    checks += _dynamics_check(two, False, 'two-state plant (no heat-sink lag)')
+    checks += _dynamics_check(two, True, 'two-state plant (no heat-sink lag)')
+    return checks
+
+
+def targets_markdown(results: Sequence[CaseResult], extras: Optional[dict] = None) -> str:
+    """Markdown list of the product mode's targets (issue 14) and paper mode's (issue 5)."""
     lines = []
-    for method in [m for m in _methods(results) if m.startswith('MLOS-ELM')]:
-        lines.append(f'Targets for {method}:\n')
+    if any(PRODUCT in r.stats for r in results):
+        lines.append(f'Targets for {PRODUCT} (issue 14):\n')
+        for check in product_targets(results, extras or {}):
+            mark = 'PASS' if check['passed'] else 'MISS'
+            lines.append(f'- **{mark}** {check["target"]}: {check["measured"]}')
+        lines.append('')
+    for method in [m for m in _methods(results) if m == PAPER]:
+        lines.append(f'Targets for {method} (issue 5):\n')
         for check in evaluate_targets(results, method):
             mark = 'PASS' if check['passed'] else 'MISS'
             lines.append(f'- **{mark}** {check["target"]}: {check["measured"]}')
         lines.append('')
+    return '\n'.join(lines) + '\n'
+
+
+def measured_table(results: Sequence[CaseResult]) -> str:
+    """Markdown table of the k+p errors against the noisy measurement (secondary metric)."""
+    header = ['Altitude', 'Noise', 'Method'] + [f'{LABELS[n]} avg' for n in Y_NAMES] + \
+        [f'{LABELS[n]} max' for n in Y_NAMES]
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    for result in _cases_sorted(results):
+        if not result.noisy:
+            continue
+        for method, stats in result.measured_stats.items():
+            cells = [f'{result.altitude_m:g} m', 'yes', method]
+            cells += [f'{v:.4f}' for v in stats.average] + [f'{v:.3f}' for v in stats.maximum]
+            lines.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def dynamics_table(rows: List[dict]) -> str:
+    """Markdown table of identified vs true NG/NP modes and NG gain at the trims."""
+    lines = ['| Plant | Altitude | Noise | Method | t (s) | v (m/s) | valid | NG eig true / id '
+             '(1/s) | error | NP eig true / id (1/s) | NG gain true / id (%/(kg/s)) | error |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|']
+    for r in rows:
+        lines.append(
+            f'| {"default" if r["heat_sink"] else "two-state"} | {r["altitude_m"]:g} m | '
+            f'{"yes" if r["noisy"] else "no"} | {r["method"]} | {r["t_s"]:.0f} | '
+            f'{r["speed_mps"]:.1f} | {"yes" if r["valid"] else "no"} | '
+            f'{r["ng_eig_true"]:.2f} / {r["ng_eig"]:.2f} | {r["ng_eig_error_pct"]:+.0f} % | '
+            f'{r["np_eig_true"]:.2f} / {r["np_eig"]:.2f} | '
+            f'{r["ng_gain_true"]:.0f} / {r["ng_gain"]:.0f} | {r["ng_gain_error_pct"]:+.0f} % |')
+    return '\n'.join(lines) + '\n'
+
+
+def sweep_table(results) -> str:
+    """Markdown table of a seed sweep: worst average and maximum over the seeds per altitude."""
+    from lpv_ident.evaluation.robustness import worst_over_seeds
+    lines = ['| Altitude | seeds | worst average ng / np / P3 / T44 (%) | worst maximum ng / np / '
+             'P3 / T44 (%) | seed of worst P3 max | invalid samples (worst) |',
+             '|---|---|---|---|---|---|']
+    for altitude, (average, maximum, seed) in worst_over_seeds(results).items():
+        runs = [r for r in results if r.altitude_m == altitude]
+        lines.append(f'| {altitude:g} m | {len(runs)} | '
+                     + ' / '.join(f'{v:.4f}' for v in average) + ' | '
+                     + ' / '.join(f'{v:.3f}' for v in maximum)
+                     + f' | {seed} | {max(r.invalid_fraction for r in runs):.3f} |')
+    return '\n'.join(lines) + '\n'
+
+
+def long_run_table(long) -> str:
+    """Markdown table of the long run, one row per flight."""
+    lines = ['| flight | average ng / np / P3 / T44 (%) | maximum ng / np / P3 / T44 (%) |',
+             '|---|---|---|']
+    for i, stats in enumerate(long.flights, 1):
+        lines.append(f'| {i} | ' + ' / '.join(f'{v:.4f}' for v in stats.average) + ' | '
+                     + ' / '.join(f'{v:.3f}' for v in stats.maximum) + ' |')
+    lines.append(f'\nInvalid (health) samples {long.invalid_fraction:.3f}, gated samples '
+                 f'{long.gated}.')
     return '\n'.join(lines) + '\n'
 
 
@@ -279,9 +461,10 @@ def _case_label(result: CaseResult) -> str:
     return f'{result.altitude_m:g} m, {"with" if result.noisy else "without"} noise'
 
 
-def figure_one_step(result: CaseResult, path: Path, method: str = 'MLOS-ELM') -> Path:
+def figure_one_step(result: CaseResult, path: Path, method: str = PRODUCT) -> Path:
     """Figure 4: one-step network outputs vs the simulator, responses and relative errors."""
     fig, axes = _figure(4, 2, (11, 10))
+    method = method if method in result.runs else PAPER
     run = result.runs[method]
     mask = result.one_step_mask
     t = result.t_s
@@ -332,8 +515,9 @@ def figure_prediction(result: CaseResult, path: Path) -> Path:
     return _save(fig, path)
 
 
-def figure_parameters(result: CaseResult, path: Path, method: str = 'MLOS-ELM') -> Path:
+def figure_parameters(result: CaseResult, path: Path, method: str = PRODUCT) -> Path:
     """Figures 6 and 8: the normalised LPV entries a_ij, b_i, c_ij, d_i over time."""
+    method = method if method in result.runs else PAPER
     run = result.runs[method]
     fig, axes = _figure(2, 2, (11, 7))
     groups = (('A', slice(0, 4)), ('B', slice(4, 6)), ('C', slice(6, 10)), ('D', slice(10, 12)))
@@ -366,8 +550,16 @@ def write_figures(results: Sequence[CaseResult], out_dir: Path) -> Dict[str, Pat
     return paths
 
 
-def write_report(results: Sequence[CaseResult], out_dir: Path) -> Dict[str, Path]:
-    """Write table1.md, table1.csv, the figures and report.md (tables + targets)."""
+def write_report(results: Sequence[CaseResult], out_dir: Path,
+                 extras: Optional[dict] = None) -> Dict[str, Path]:
+    """
+    Write table1.md, table1.csv, the figures and report.md (tables + targets).
+
+    ``extras`` may hold the robustness studies: ``noise_sweep`` and ``placement_sweep``
+    (lists of :class:`~lpv_ident.evaluation.robustness.SweepResult`), ``long_run``
+    (:class:`~lpv_ident.evaluation.robustness.LongRunResult`) and ``two_state`` (dynamics rows).
+    """
+    extras = extras or {}
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {'table_csv': write_csv(results, out_dir / 'table1.csv')}
@@ -379,12 +571,25 @@ def write_report(results: Sequence[CaseResult], out_dir: Path) -> Dict[str, Path
     warmup = results[0].warmup_s
     scope = (f'samples after the first {warmup:g} s' if warmup > 0 else 'all samples')
     text = ['# Evaluation report', '', f'Statistics over {scope} that every method forecast.', '',
+            '## Targets', '', targets_markdown(results, extras),
             f'## Table 1: k+{horizon} prediction, relative error (%) vs noise-free simulator',
             '', table, '## Figure 4: one-step approximation, relative error (%)', '',
-            one_step_table(results), f'## When the largest k+{horizon} errors occur', '',
-            max_time_table(results), '## Identifier counters', '', info_table(results),
-            '## Targets', '', targets_markdown(results),
-            '## Figures', '']
+            one_step_table(results),
+            f'## k+{horizon} prediction against the noisy measurement (secondary metric)', '',
+            measured_table(results),
+            '## Identified dynamics vs the simulator\'s linearization', '',
+            dynamics_table([row for r in _cases_sorted(results) for row in r.dynamics]
+                           + list(extras.get('two_state') or [])),
+            f'## When the largest k+{horizon} errors occur', '',
+            max_time_table(results), '## Identifier counters', '', info_table(results)]
+    for key, title in (('noise_sweep', 'Noise-realization sweep (product mode, noisy)'),
+                       ('placement_sweep', 'Hidden-layer seed sweep (random placement option, '
+                                           'noisy)')):
+        if extras.get(key):
+            text += [f'## {title}', '', sweep_table(extras[key])]
+    if extras.get('long_run') is not None:
+        text += ['## Long run (product mode, noisy)', '', long_run_table(extras['long_run'])]
+    text += ['## Figures', '']
     text += [f'- {key}: {p.name}' for key, p in paths.items() if key.startswith('figure')]
     timing = ', '.join(f'{r.altitude_m:g} m {"noisy" if r.noisy else "clean"} '
                        f'{r.elapsed_s:.1f} s' for r in _cases_sorted(results))

@@ -69,14 +69,16 @@ class IdentifierConfig:
     Middleton 1988 with ``efra_gain``, ``efra_floor``, ``efra_damping``; 'none'), a first-order
     prefilter of time constant ``prefilter_tau_s`` on every signal (0 = off), the estimator
     ``estimator`` ('ls', or 'iv': instrumental variables with regressors delayed by
-    ``iv_delay`` samples as instruments), and the published model ``linearization`` ('local':
+    ``iv_delay`` samples as instruments, exponential forgetting ``iv_forgetting``), and the published model ``linearization`` ('local':
     the first-order expansion of the identified map about the present operating point;
     'frozen': Eq. 9 at alpha). Model health: a running a-priori error of time constant
     ``health_tau_s`` must stay below ``health_error_pct`` (percent, per output, or one value
     for all) after ``warmup_samples`` trained samples, and the spectral radius of A must not
     exceed ``max_spectral_radius``. Sensor-fault gating: a sample whose
     a-priori error exceeds ``gate_sigma`` running RMS errors and ``gate_floor_pct`` percent, or
-    whose signal has not changed for ``stuck_samples`` samples, is flagged and not trained on;
+    whose signal has repeated one value for ``stuck_samples`` samples (while its sample-to-sample
+    noise had been above ``stuck_noise_pct`` percent, or while the model expected it to move by
+    more than ``gate_floor_pct``), is flagged and not trained on;
     after ``gate_release_samples`` gated samples in a row the change is accepted (0 = off).
     """
 
@@ -96,7 +98,7 @@ class IdentifierConfig:
     bias_nodes: int = 2
     placement: str = 'mirrored'
     slope: float = 2.0
-    prior_variance: float = 100.0
+    prior_variance: float = 1000.0
     forgetting_method: str = 'directional'
     forgetting: float = 0.97
     efra_gain: float = 0.5
@@ -107,6 +109,7 @@ class IdentifierConfig:
     prefilter_tau_s: float = 0.2
     estimator: str = 'ls'
     iv_delay: int = 10
+    iv_forgetting: float = 0.9995
     linearization: str = 'local'
     health_tau_s: float = 2.0
     health_error_pct: Tuple[float, ...] = (1.0,)
@@ -115,6 +118,7 @@ class IdentifierConfig:
     gate_sigma: float = 8.0
     gate_floor_pct: float = 1.0
     stuck_samples: int = 50
+    stuck_noise_pct: float = 0.01
     gate_release_samples: int = 500
     sample_period_s: float = 0.02
     backend: str = 'numba'
@@ -171,14 +175,15 @@ class IdentifierConfig:
         for name, low, high, low_inclusive in (
                 ('range_margin', 0.0, None, True), ('weight_scale', 0.0, None, False),
                 ('ridge_lambda', 0.0, None, False), ('delta_pct', 0.0, None, True),
-                ('forgetting', 0.0, 1.0, False), ('p_trace_max', 0.0, None, False),
+                ('forgetting', 0.0, 1.0, False), ('iv_forgetting', 0.0, 1.0, False),
+                ('p_trace_max', 0.0, None, False),
                 ('p_reset', 0.0, None, False), ('sample_period_s', 0.0, None, False),
                 ('slope', 0.0, None, False), ('prior_variance', 0.0, None, False),
                 ('efra_gain', 0.0, 1.0, False), ('efra_floor', 0.0, None, True),
                 ('efra_damping', 0.0, None, True), ('prefilter_tau_s', 0.0, None, True),
                 ('health_tau_s', 0.0, None, False), ('gate_sigma', 0.0, None, True),
                 ('max_spectral_radius', 0.0, None, False),
-                ('gate_floor_pct', 0.0, None, True)):
+                ('gate_floor_pct', 0.0, None, True), ('stuck_noise_pct', 0.0, None, True)):
             value = as_scalar(name, getattr(self, name), low, high, low_inclusive=low_inclusive)
             object.__setattr__(self, name, value)
 

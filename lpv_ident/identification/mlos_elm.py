@@ -135,7 +135,8 @@ class MLOSELM:
             self._memory = np.zeros(layout['total'][0])
             self._memory_offsets = np.array([layout[name][0] for name in (
                 'zf_prev', 'yf_prev', 'raw_prev', 'zr_prev', 'filt', 'hist', 'err_ewma',
-                'sq_ewma', 'stuck', 'counters')], dtype=np.int64)
+                'sq_ewma', 'stuck', 'stuck_ref', 'raw_prev2', 'noise_ewma', 'counters')],
+                dtype=np.int64)
             start, size = layout['raw_prev']
             self._raw_prev = self._memory[start:start + size]
         else:
@@ -234,6 +235,8 @@ class MLOSELM:
             product.S_RELEASE: config.gate_release_samples,
             product.S_BIAS: float(config.bias_nodes > 0), product.S_PRIOR: config.prior_variance,
             product.S_RADIUS: config.max_spectral_radius,
+            product.S_IV_FORGET: config.iv_forgetting,
+            product.S_STUCK_NOISE: config.stuck_noise_pct,
         }
         settings = np.zeros(product.S_HEALTH_PCT + len(config.health_error_pct))
         for index, value in values.items():

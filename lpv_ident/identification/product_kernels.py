@@ -23,7 +23,9 @@ field data needs (docs/identifier.md has the reasons and the measurements):
   Ljung 1999 Sec. 11.2), consistent under errors in variables;
 - sensor-fault gating: a sample whose a-priori error exceeds ``gate_sigma`` running RMS errors
   (an innovation test, as in Kalman-filter measurement gating) and ``gate_floor_pct``, or
-  whose signal is stuck, is flagged and kept out of training;
+  whose signal has repeated the same value for ``stuck_samples`` samples while the model's
+  prediction of it moved by more than ``gate_floor_pct``, is flagged and kept out of training
+  (a quantized or settled signal that the model also expects to stay is no fault);
 - the published model is the local linearization of the identified map about the present
   operating point (or Eq. 9 frozen at alpha), with a health word for consumers.
 
@@ -47,7 +49,8 @@ OUTCOME_GATED = 5
 METHODS = ('directional', 'exponential', 'efra', 'none')
 (S_ALPHA, S_LIMIT, S_DELTA, S_METHOD, S_FORGET, S_TRACE, S_RESET, S_EFRA_GAIN, S_EFRA_FLOOR,
  S_EFRA_DAMP, S_POLE, S_IV, S_IV_DELAY, S_FROZEN, S_HEALTH_DECAY, S_WARMUP, S_GATE_SIGMA,
- S_GATE_FLOOR, S_STUCK, S_RELEASE, S_BIAS, S_PRIOR, S_RADIUS, S_HEALTH_PCT) = range(24)
+ S_GATE_FLOOR, S_STUCK, S_RELEASE, S_BIAS, S_PRIOR, S_RADIUS, S_IV_FORGET, S_STUCK_NOISE,
+ S_HEALTH_PCT) = range(26)
 #: Health bits of the published model (0 = valid).
 HEALTH_WARMING_UP, HEALTH_ERROR_HIGH, HEALTH_COVARIANCE = 1, 2, 4
 HEALTH_UNSTABLE, HEALTH_SENSOR_FAULT, HEALTH_LOW_EXCITATION = 8, 16, 32
@@ -57,6 +60,11 @@ HEALTH_REASONS = ((HEALTH_WARMING_UP, 'warming_up'), (HEALTH_ERROR_HIGH, 'error_
                   (HEALTH_LOW_EXCITATION, 'low_excitation'))
 #: Time constant of the running innovation scale of the gate, in samples.
 GATE_SCALE_SAMPLES = 500.0
+#: A repeated value is stuck when the model's prediction of it moved by more than this (%) and
+#: by more than gate_sigma running RMS errors since the repeats began.
+STUCK_MOVE_PCT = 0.1
+#: Samples whose outputs have repeated exactly for this many samples are not trained on.
+STUCK_HOLD = 5
 #: A regressor direction counts as excited when phi' P phi has fallen below this fraction of
 #: its prior value prior_variance * |phi|^2.
 EXCITATION_RATIO = 0.5
@@ -67,7 +75,8 @@ def memory_layout(n_x: int, n_u: int, n_y: int, iv_delay: int) -> dict:
     n_reg, n_sig, n_out = n_x + n_u, n_x + n_u + n_y, n_x + n_y
     sizes = (('zf_prev', n_reg), ('yf_prev', n_y), ('raw_prev', n_sig), ('zr_prev', n_reg),
              ('filt', n_sig), ('hist', (iv_delay + 1) * n_reg), ('err_ewma', n_out),
-             ('sq_ewma', n_out), ('stuck', n_sig), ('counters', 6))
+             ('sq_ewma', n_out), ('stuck', n_out), ('stuck_ref', n_out), ('raw_prev2', n_sig),
+             ('noise_ewma', n_out), ('counters', 6))
     layout, offset = {}, 0
     for name, size in sizes:
         layout[name] = (offset, size)
@@ -318,9 +327,10 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
     center = consts[3 * n_hidden:3 * n_hidden + n_sig]
     half = consts[3 * n_hidden + n_sig:3 * n_hidden + 2 * n_sig]
     alpha_index = int(settings[S_ALPHA])
-    o_zf, o_yf, o_raw, o_zr, o_filt, o_hist, o_err, o_sq, o_stuck, o_cnt = (
+    o_zf, o_yf, o_raw, o_zr, o_filt, o_hist, o_err, o_sq, o_stuck, o_sref = (
         offsets[0], offsets[1], offsets[2], offsets[3], offsets[4], offsets[5], offsets[6],
         offsets[7], offsets[8], offsets[9])
+    o_raw2, o_noise, o_cnt = offsets[10], offsets[11], offsets[12]
     size_out = (HEADER + 3 * n_out + n_x * n_x + n_x * n_u + n_out * n_x + n_out * n_u + n_x
                 + 2 * n_out)
     out = np.zeros(size_out)
@@ -343,16 +353,11 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
         z_raw[i] = (raw[i] - center[i]) / half[i]
     o_vec = np.empty(n_hidden)
     pred = np.empty(n_out)
+    predicted = np.zeros(n_out)
     # ---------------------------------------------------------------- sensor-fault gate
     gated_bits = 0
+    stuck_bits = 0
     stuck_limit = settings[S_STUCK]
-    for i in range(n_sig):
-        if started and raw[i] == memory[o_raw + i]:
-            memory[o_stuck + i] += 1.0
-        else:
-            memory[o_stuck + i] = 0.0
-        if stuck_limit > 0.0 and memory[o_stuck + i] >= stuck_limit:
-            gated_bits |= 1 << i
     trained = memory[o_cnt + C_TRAINED]
     innovation = np.zeros(n_out)
     gate_ready = train and started and trained >= settings[S_WARMUP]
@@ -361,41 +366,78 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
         z_prev = memory[o_zr:o_zr + n_reg].copy()
         regressor(w_in, b_in, group, z_prev, z_prev[alpha_index], o_vec)
         _outputs(o_vec, weights, n_out, pred)
-        for m in range(n_x):
-            innovation[m] = z_raw[m] - pred[m]
+        predicted[:] = pred
         regressor(w_in, b_in, group, z_raw, z_raw[alpha_index], o_vec)
         _outputs(o_vec, weights, n_out, pred)
-        for m in range(n_x, n_out):
-            signal = n_reg + m - n_x
-            innovation[m] = (raw[signal] - center[signal]) / half[signal] - pred[m]
+        predicted[n_x:] = pred[n_x:]
         sigma, floor = settings[S_GATE_SIGMA], settings[S_GATE_FLOOR]
         for m in range(n_out):
             signal = m if m < n_x else n_reg + m - n_x
+            innovation[m] = (raw[signal] - center[signal]) / half[signal] - predicted[m]
+            to_pct = half[signal] / abs(raw[signal]) * 100.0 if raw[signal] != 0.0 else 100.0
+            # stuck: the same value again and again, from a sensor that has shown noise, or
+            # while the model expects the value to move
+            if raw[signal] == memory[o_raw + signal]:
+                if memory[o_stuck + m] == 0.0:
+                    memory[o_sref + m] = predicted[m]
+                memory[o_stuck + m] += 1.0
+            else:
+                if stuck_limit > 0.0 and memory[o_stuck + m] >= stuck_limit:
+                    # a signal moving again after a stuck stretch: the model is the stale
+                    # party now, so the innovation test starts from this error
+                    memory[o_sq + m] = max(memory[o_sq + m], innovation[m] * innovation[m])
+                memory[o_stuck + m] = 0.0
+                # sample-to-sample noise from second differences (percent of the value)
+                second = raw[signal] - 2.0 * memory[o_raw + signal] + memory[o_raw2 + signal]
+                noise_decay = 1.0 - 1.0 / GATE_SCALE_SAMPLES
+                memory[o_noise + m] = noise_decay * memory[o_noise + m] + (
+                    1.0 - noise_decay) * abs(second) * to_pct / half[signal]
+            moved = abs(predicted[m] - memory[o_sref + m])
+            if stuck_limit > 0.0 and memory[o_stuck + m] >= stuck_limit and (
+                    memory[o_noise + m] > settings[S_STUCK_NOISE]
+                    or (moved > sigma * math.sqrt(memory[o_sq + m])
+                        and moved * to_pct > STUCK_MOVE_PCT)):
+                stuck_bits |= 1 << signal
+            # innovation test against the running RMS a-priori error
             scale = math.sqrt(memory[o_sq + m])
-            pct = abs(innovation[m] * half[signal] / raw[signal]) * 100.0 if (
-                raw[signal] != 0.0) else abs(innovation[m]) * 100.0
-            if sigma > 0.0 and abs(innovation[m]) > sigma * scale and pct > floor:
+            if (sigma > 0.0 and abs(innovation[m]) > sigma * scale
+                    and abs(innovation[m]) * to_pct > floor):
                 gated_bits |= 1 << signal
-    if gated_bits:
+    else:
+        for m in range(n_out):
+            memory[o_stuck + m] = 0.0
+    # A value repeated exactly carries no new information, and may be a sensor sticking:
+    # such samples are not trained on (the stuck test above then watches the model's view).
+    repeating = False
+    for m in range(n_out):
+        if memory[o_stuck + m] >= STUCK_HOLD:
+            repeating = True
+    if gated_bits and not stuck_bits:
         memory[o_cnt + C_GATED_RUN] += 1.0
         release = settings[S_RELEASE]
-        innovation_only = True
-        for i in range(n_sig):
-            if (gated_bits >> i) & 1 and stuck_limit > 0.0 and memory[o_stuck + i] >= stuck_limit:
-                innovation_only = False
-        if release > 0.0 and innovation_only and memory[o_cnt + C_GATED_RUN] >= release:
+        if release > 0.0 and memory[o_cnt + C_GATED_RUN] >= release:
             # A lasting change, not a fault: accept it and rescale the gate.
             for m in range(n_out):
                 memory[o_sq + m] = innovation[m] * innovation[m]
             gated_bits = 0
             memory[o_cnt + C_GATED_RUN] = 0.0
-    else:
+    elif not gated_bits:
         memory[o_cnt + C_GATED_RUN] = 0.0
+    gated_bits |= stuck_bits
     out[4] = gated_bits
     if gated_bits:
-        # Keep the sample out of the filter and of training; the next pair is skipped too.
+        # Keep the sample out of the filter and of training (the next pair is skipped too), but
+        # keep the raw memory current: good channels as measured, gated states as predicted.
         memory[o_cnt + C_PREV_GATED] = 1.0
         out[1] = OUTCOME_GATED
+        for i in range(n_reg):
+            if i < n_x and (gated_bits >> i) & 1:
+                memory[o_zr + i] = predicted[i]
+            else:
+                memory[o_zr + i] = z_raw[i]
+        for i in range(n_sig):
+            memory[o_raw2 + i] = memory[o_raw + i] if started else raw[i]
+            memory[o_raw + i] = raw[i]
     else:
         if gate_ready:
             decay = 1.0 - 1.0 / GATE_SCALE_SAMPLES
@@ -419,7 +461,7 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
                              settings[S_PRIOR], y_f, weights)
             weights_prior[:, :] = weights
             out[1] = OUTCOME_INITIALIZED
-        elif train and memory[o_cnt + C_PREV_GATED] < 0.5:
+        elif train and memory[o_cnt + C_PREV_GATED] < 0.5 and not repeating:
             out[1] = _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u,
                             settings, weights, weights_prior, memory, offsets, o_vec, out)
             memory[o_cnt + C_TRAINED] += 1.0
@@ -437,6 +479,7 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
         for i in range(n_y):
             memory[o_yf + i] = y_f[i]
         for i in range(n_sig):
+            memory[o_raw2 + i] = memory[o_raw + i] if started else raw[i]
             memory[o_raw + i] = raw[i]
         memory[o_cnt + C_STARTED] = 1.0
     # ---------------------------------------------------------------- model and health
@@ -454,7 +497,7 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
     n_reg = n_x + n_u
     n_out = weights.shape[1] - n_hidden
     alpha_index = int(settings[S_ALPHA])
-    o_err, o_cnt = offsets[6], offsets[9]
+    o_err, o_cnt = offsets[6], offsets[12]
     ofs_model = HEADER + 3 * n_out
     ofs_health = out.size - n_out
     out[3] = z_op[alpha_index]
@@ -504,7 +547,7 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
     n_out = weights.shape[1] - n_hidden
     o_zf, o_yf, o_raw, o_zr, o_hist, o_err, o_cnt = (offsets[0], offsets[1], offsets[2],
                                                       offsets[3], offsets[5], offsets[6],
-                                                      offsets[9])
+                                                      offsets[12])
     weights_prior[:, :] = weights
     # Honest a-priori output (Eq. 12 before the update) from the previous RAW sample, against
     # the raw target t = [x(k), y(k-1)] (Eq. 15); training uses the filtered pair below.
@@ -551,7 +594,7 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
         zi = memory[o_hist + pos * n_reg:o_hist + (pos + 1) * n_reg].copy()
         zeta = np.empty(n_hidden)
         regressor(w_in, b_in, group, zi, zi[alpha_index], zeta)
-        gain = update_iv(p_mat, phi, zeta, settings[S_FORGET], settings[S_TRACE])
+        gain = update_iv(p_mat, phi, zeta, settings[S_IV_FORGET], settings[S_TRACE])
     elif method == 0:
         gain = update_directional(p_mat, phi, settings[S_FORGET])
     elif method == 1:

@@ -17,7 +17,7 @@ def synthetic_files(tmp_path, teacher_data):
     np.savetxt(csv, np.c_[np.arange(len(x)), x, u, y][:1500], delimiter=',',
                header='k,' + ','.join(NAMES), comments='')
     params = tmp_path / 'identifier.yaml'
-    params.write_text('identifier:\n  ros__parameters:\n'
+    params.write_text('identifier:\n  ros__parameters:\n    mode: paper\n'
                       f'    range_min: {list(RANGES_MIN)}\n    range_max: {list(RANGES_MAX)}\n'
                       '    delta_pct: 0.0\n')
     return csv, params

@@ -107,7 +107,7 @@ def test_general_group_structure():
     config = IdentifierConfig(state_names=('a', 'b', 'c'), input_names=('u1', 'u2'),
                               output_names=('y1',), scheduling_name='u1',
                               range_min=(-1,) * 6, range_max=(1,) * 6,
-                              hidden_per_group=(1, 2, 3, 2, 1), delta_pct=0.0)
+                              hidden_per_group=(1, 2, 3, 2, 1), delta_pct=0.0, mode='paper')
     rng = np.random.default_rng(0)
     ident = MLOSELM(config)
     result = None
@@ -124,7 +124,7 @@ def test_general_group_structure():
 
 def test_save_restore_continues_bit_identically(tmp_path, teacher_data):
     x, u, y = teacher_data
-    config = synthetic_config(mode='robust', forgetting=0.999)
+    config = synthetic_config(mode='paper')
     reference, first = MLOSELM(config), MLOSELM(config)
     for k in range(700):
         reference.step(k, x[k], u[k], y[k])
@@ -220,25 +220,11 @@ def noisy_soak(ident, n_samples, teacher, seed=11):
             yield k, health
 
 
-@pytest.mark.slow
-def test_robust_mode_keeps_p_spd_and_bounded_over_a_million_samples(teacher):
-    config = teacher.net.config.replace(mode='robust', forgetting=0.995, p_trace_max=1e6,
-                                        delta_pct=0.005)
-    ident = MLOSELM(config)
-    for k, health in noisy_soak(ident, 1_000_000, teacher):
-        assert health['positive_definite'], (k, health)
-        assert health['asymmetry'] <= 1e-9 * health['max_eig'], (k, health)
-        assert health['trace'] <= 1e6 * (1 + 1e-12), (k, health)
-    assert ident.n_updates > 100_000
-    assert np.all(np.isfinite(ident.beta))
-
-
-@pytest.mark.parametrize('mode', ['paper', 'robust'])
-def test_compiled_kernels_match_numpy_reference(teacher, mode):
+def test_compiled_kernels_match_numpy_reference(teacher):
     x, u, y = teacher.simulate(3000, seed=21)
     noise = 1.0 + 0.001 * np.random.default_rng(2).standard_normal((3000, 5))
     x, u, y = x * noise[:, :2], u * noise[:, 2:3], y * noise[:, 3:]
-    config = teacher.net.config.replace(mode=mode, forgetting=0.998, delta_pct=0.005)
+    config = teacher.net.config.replace(delta_pct=0.005)
     fast = MLOSELM(config.replace(backend='numba'))
     reference = MLOSELM(config.replace(backend='numpy'))
     for k in range(3000):

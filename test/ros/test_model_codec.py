@@ -30,6 +30,8 @@ def as_message(layout, data):
 def test_round_trip_is_bit_exact(model):
     layout, data = mc.encode_model(model)
     back = mc.decode_model(as_message(layout, data))
+    assert_same_model(back, model)
+    assert model.health is not None and back.health.reasons == model.health.reasons
     assert (back.k, back.t_s, back.alpha, back.alpha_norm) == (
         model.k, model.t_s, model.alpha, model.alpha_norm)
     for name in 'ABCD':
@@ -46,13 +48,15 @@ def test_layout_names_every_section_in_order(model):
     layout, data = mc.encode_model(model)
     labels = [d.label for d in layout]
     assert labels == ['version', 'k', 't_s', 'alpha:ng_pct', 'alpha_norm',
-                      'A[2,2]', 'B[2,1]', 'C[4,2]', 'D[4,1]',
+                      'A[2,2]', 'B[2,1]', 'C[4,2]', 'D[4,1]', 'f[2]', 'g[4]',
                       'x_range[2,2]:ng_pct,np_pct', 'u_range[1,2]:wf_kgps',
                       'o_range[2,2]:p3_kpa,t44_k',
-                      'A_p[2,2]', 'B_p[2,1]', 'C_p[4,2]', 'D_p[4,1]', 'f_p[2]', 'g_p[4]']
+                      'A_p[2,2]', 'B_p[2,1]', 'C_p[4,2]', 'D_p[4,1]', 'f_p[2]', 'g_p[4]',
+                      'valid', 'health_bits', 'excitation',
+                      'error_pct[4]:ng_pct,np_pct,p3_kpa,t44_k']
     offsets = np.cumsum([0] + [d.size for d in layout])
     assert [d.stride for d in layout] == offsets[:-1].tolist()
-    assert data.size == offsets[-1] == 57
+    assert data.size == offsets[-1] == 70
     a_dim = layout[labels.index('A[2,2]')]
     # Row-major: data[off + i*cols + j] = A[i, j].
     assert data[a_dim.stride + 1 * 2 + 0] == model.A[1, 0]
@@ -71,12 +75,14 @@ def test_physical_sections_simulate_like_the_normalized_model(model):
     norm = model.normalizer
     x_bar = (x - norm.center[:2]) / norm.half_span[:2]
     u_bar = (u - norm.center[2:3]) / norm.half_span[2:3]
-    x_next = (model.A @ x_bar + model.B @ u_bar) * norm.half_span[:2] + norm.center[:2]
+    f, g = model.offsets
+    assert np.any(f != 0.0) and np.any(g != 0.0)   # product mode: the bias group's offsets
+    x_next = (model.A @ x_bar + model.B @ u_bar + f) * norm.half_span[:2] + norm.center[:2]
     np.testing.assert_allclose(get('A_p') @ x + get('B_p') @ u + get('f_p'), x_next,
                                rtol=1e-12)
     sy = np.r_[norm.half_span[:2], norm.half_span[3:]]
     cy = np.r_[norm.center[:2], norm.center[3:]]
-    y = (model.C @ x_bar + model.D @ u_bar) * sy + cy
+    y = (model.C @ x_bar + model.D @ u_bar + g) * sy + cy
     np.testing.assert_allclose(get('C_p') @ x + get('D_p') @ u + get('g_p'), y, rtol=1e-12)
 
 
@@ -89,6 +95,10 @@ def test_decodes_a_real_float64multiarray(model):
     msg.data = data.tolist()
     back = mc.decode_model(msg)
     np.testing.assert_array_equal(back.B, model.B)
+
+
+def _index(layout, name):
+    return next(i for i, d in enumerate(layout) if d.label.split('[')[0].split(':')[0] == name)
 
 
 def _corrupt(layout, data, what):
@@ -108,9 +118,13 @@ def _corrupt(layout, data, what):
         layout = layout[:-6]
         data = data[:sum(d.size for d in layout)]
     elif what == 'version':
-        data[0] = 2.0
+        data[0] = 3.0
     elif what == 'shape':
-        layout[9] = layout[9]._replace(label='x_range[2,2]:ng_pct')
+        i = _index(layout, 'x_range')
+        layout[i] = layout[i]._replace(label='x_range[2,2]:ng_pct')
+    elif what == 'health':
+        data[layout[_index(layout, 'valid')].stride] = 1.0
+        data[layout[_index(layout, 'health_bits')].stride] = 2.0   # error_high, yet valid
     return as_message(layout, data)
 
 
@@ -120,8 +134,9 @@ def _corrupt(layout, data, what):
     ('stride', 'expected offset'),
     ('short', 'layout describes'),
     ('nan', "non-finite values in \\['A'\\]"),
-    ('version', 'format version 2'),
+    ('version', 'format version 3'),
     ('shape', 'signal names need'),
+    ('health', 'health is inconsistent'),
 ])
 def test_malformed_models_are_rejected(model, what, match):
     layout, data = mc.encode_model(model)
@@ -185,6 +200,13 @@ def assert_same_model(a, b):
         b.k, b.t_s, b.alpha, b.alpha_norm, b.scheduling_name)
     for name in 'ABCD':
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    for x, y in zip(a.offsets, b.offsets):
+        np.testing.assert_array_equal(x, y)
+    assert (a.health is None) == (b.health is None)
+    if a.health is not None:
+        assert (a.health.valid, a.health.reasons, a.health.excitation) == (
+            b.health.valid, b.health.reasons, b.health.excitation)
+        np.testing.assert_array_equal(a.health.error_pct, b.health.error_pct)
     np.testing.assert_array_equal(a.normalizer.d_min, b.normalizer.d_min)
     np.testing.assert_array_equal(a.normalizer.d_max, b.normalizer.d_max)
     assert (a.state_names, a.input_names, a.output_names) == (
@@ -210,7 +232,7 @@ def test_serialized_decoder_matches_the_message_decoder_and_reuses_the_layout(mo
 
 @pytest.mark.parametrize('what, match', [
     ('nan', 'non-finite'),
-    ('version', 'format version 2'),
+    ('version', 'format version 3'),
     ('shape', 'signal names need'),
     ('truncated', 'truncated'),
     ('big_endian', 'little-endian'),
@@ -234,3 +256,32 @@ def test_serialized_decoder_rejects_bad_payloads(model, what, match):
 def _fields(msg):
     dims = [mc.Dimension(d.label, d.size, d.stride) for d in msg.layout.dim]
     return dims, msg.data
+
+
+def test_version_1_messages_without_offsets_or_health_still_decode(model):
+    layout, data = mc.encode_model(model)
+    keep = [d for d in layout if d.label.split('[')[0].split(':')[0] not in (
+        'f', 'g', 'valid', 'health_bits', 'excitation', 'error_pct')]
+    chunks, dims, offset = [], [], 0
+    for dim in keep:
+        chunks.append(data[dim.stride:dim.stride + dim.size])
+        dims.append(dim._replace(stride=offset))
+        offset += dim.size
+    old = np.concatenate(chunks)
+    old[0] = 1.0
+    back = mc.decode_model(as_message(dims, old))
+    assert back.health is None and back.valid
+    np.testing.assert_array_equal(back.offsets[0], np.zeros(2))
+    np.testing.assert_array_equal(back.A, model.A)
+
+
+def test_paper_mode_models_carry_zero_offsets_and_no_health():
+    ident = MLOSELM(IdentifierConfig(mode='paper'))
+    for k, row in enumerate(engine_like_rows(50, seed=4)):
+        ident.step(k, row[:2], row[2:3], row[3:], t_s=0.02 * k)
+    layout, data = mc.encode_model(ident.model)
+    labels = [d.label.split('[')[0] for d in layout]
+    assert 'valid' not in labels and labels[9:11] == ['f', 'g']
+    back = mc.decode_model(as_message(layout, data))
+    assert back.health is None
+    np.testing.assert_array_equal(back.offsets[1], np.zeros(4))

@@ -1,0 +1,137 @@
+"""
+Evaluation that cannot flatter: seeds, noise realizations, long runs, the two-state plant.
+
+- :func:`seed_sweep`: product mode on the noisy Figure 3 cases over many noise realizations
+  (``kind='noise'``: the mirrored hidden layer is seed-free, so the noise is what varies) or
+  over hidden-layer seeds of the random placement option (``kind='placement'``).
+- :func:`long_run`: ``flights`` Figure 3 flights back to back with fresh noise (30 min for 10),
+  the identifier never reset; per-flight statistics show any drift.
+- :func:`two_state_dynamics`: the identified NG and NP modes and NG gain against the
+  linearization of the two-state plant (no heat-sink lag), where the identifier's two-state
+  structure can be exact.
+
+Every figure is a-priori (forecasts of the model available at k) against the noise-free
+simulator, as in :mod:`lpv_ident.evaluation.experiment`.
+"""
+
+from dataclasses import dataclass, replace
+import multiprocessing
+from typing import Dict, List, Sequence, Tuple
+
+from lpv_ident.evaluation.experiment import (case_seed, DYNAMICS_TIMES_S, dynamics_rows,
+                                             EvaluationSettings, PAPER, identifier_config,
+                                             PRODUCT, product_config, run_mlos_elm,
+                                             simulate_figure3, Y_NAMES)
+from lpv_ident.evaluation.metrics import error_stats, ErrorStats
+from lpv_ident.utils.validation import as_scalar
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """One run of the sweep: altitude, seed and its k+p statistics."""
+
+    kind: str
+    altitude_m: float
+    seed: int
+    stats: ErrorStats
+    invalid_fraction: float
+
+
+def _map(function, jobs: Sequence, workers: int) -> List:
+    """Run ``function`` over ``jobs`` in ``workers`` forked processes (order kept)."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [function(job) for job in jobs]
+    with multiprocessing.get_context('fork').Pool(min(workers, len(jobs))) as pool:
+        return pool.map(function, jobs)
+
+
+def _statistics(data, run) -> ErrorStats:
+    mask = np.all(np.isfinite(run.forecast), axis=1)
+    return error_stats(run.forecast[mask], data.y_full_true[mask], Y_NAMES, data.t_s[mask])
+
+
+def _sweep_job(job) -> SweepResult:
+    kind, altitude_m, seed, settings = job
+    noise_seed = case_seed(altitude_m, True, settings.seed + (seed + 1 if kind == 'noise' else 0))
+    data = simulate_figure3(altitude_m, True, settings.noise_pct, noise_seed,
+                            settings.duration_s)
+    config = product_config(data)
+    if kind == 'placement':
+        config = config.replace(placement='random', seed=int(seed))
+    run = run_mlos_elm(data, config, int(settings.horizon), PRODUCT)
+    return SweepResult(kind, float(altitude_m), int(seed), _statistics(data, run),
+                       run.info['invalid_fraction'])
+
+
+def seed_sweep(settings: EvaluationSettings, n_seeds: int, kind: str = 'noise',
+               workers: int = 2) -> List[SweepResult]:
+    """Product mode over ``n_seeds`` noise realizations or hidden-layer seeds, every altitude."""
+    n_seeds = int(as_scalar('n_seeds', n_seeds, 1, 1000))
+    if kind not in ('noise', 'placement'):
+        raise ValueError(f"kind must be 'noise' or 'placement', got {kind!r}")
+    jobs = [(kind, altitude, seed, settings) for altitude in settings.altitudes_m
+            for seed in range(n_seeds)]
+    return _map(_sweep_job, jobs, workers)
+
+
+def worst_over_seeds(results: Sequence[SweepResult]) -> Dict[float, Tuple[np.ndarray, ...]]:
+    """Return {altitude: (worst average, worst maximum, seed of the worst P3 max)}."""
+    out = {}
+    for altitude in sorted({r.altitude_m for r in results}):
+        runs = [r for r in results if r.altitude_m == altitude]
+        averages = np.array([r.stats.average for r in runs])
+        maxima = np.array([r.stats.maximum for r in runs])
+        out[altitude] = (averages.max(axis=0), maxima.max(axis=0),
+                         runs[int(np.argmax(maxima[:, 2]))].seed)
+    return out
+
+
+@dataclass(frozen=True)
+class LongRunResult:
+    """Per-flight k+p statistics of one identifier over back-to-back flights."""
+
+    altitude_m: float
+    flights: List[ErrorStats]
+    invalid_fraction: float
+    gated: int
+
+
+def long_run(settings: EvaluationSettings, flights: int = 10,
+             altitude_m: float = 2000.0) -> LongRunResult:
+    """Fly ``flights`` Figure 3 flights back to back (fresh noise), never resetting."""
+    flights = int(as_scalar('flights', flights, 1, 1000))
+    data = simulate_figure3(altitude_m, True, settings.noise_pct,
+                            case_seed(altitude_m, True, settings.seed + 7919), 0.0, flights)
+    run = run_mlos_elm(data, product_config(data), int(settings.horizon), PRODUCT)
+    per = (data.n - 1) // flights
+    stats = []
+    for i in range(flights):
+        rows = slice(i * per, (i + 1) * per)
+        forecast, truth = run.forecast[rows], data.y_full_true[rows]
+        mask = np.all(np.isfinite(forecast), axis=1)
+        stats.append(error_stats(forecast[mask], truth[mask], Y_NAMES))
+    return LongRunResult(float(altitude_m), stats, run.info['invalid_fraction'],
+                         int(run.info['n_gated']))
+
+
+def _two_state_job(job) -> List[dict]:
+    altitude_m, noisy, settings = job
+    data = simulate_figure3(altitude_m, noisy, settings.noise_pct,
+                            case_seed(altitude_m, noisy, settings.seed + 104729), 0.0,
+                            heat_sink=False)
+    keep = [int(np.argmin(np.abs(data.t_s - t))) for t in DYNAMICS_TIMES_S]
+    rows = []
+    runs = (run_mlos_elm(data, product_config(data), int(settings.horizon), PRODUCT, keep),
+            run_mlos_elm(data, identifier_config(data, settings), int(settings.horizon),
+                         PAPER, keep))
+    for run in runs:
+        rows += dynamics_rows(data, run, heat_sink=False)
+    return rows
+
+
+def two_state_dynamics(settings: EvaluationSettings, workers: int = 2) -> List[dict]:
+    """Dynamics rows on the two-state plant (heat sink off) at every case of ``settings``."""
+    flat = replace(settings, heat_sink=False)
+    jobs = [(altitude, noisy, flat) for altitude, noisy in settings.cases()]
+    return [row for rows in _map(_two_state_job, jobs, workers) for row in rows]
