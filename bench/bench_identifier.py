@@ -62,6 +62,10 @@ def pyoselm_cost(config, x, u, y):
     return np.median(times)
 
 
+#: Product mode as shipped, over the synthetic plant's ranges.
+PRODUCT = {'mode': 'product', 'delta_pct': 0.005}
+
+
 def main() -> None:
     plant = TeacherPlant(synthetic_config(delta_pct=0.0))
     x, u, y = plant.simulate(N_SAMPLES, seed=5)
@@ -73,8 +77,8 @@ def main() -> None:
     for label, changes in [
             ('MLOS-ELM paper, every sample updated', {'delta_pct': 0.0}),
             ('MLOS-ELM paper, delta = 0.005 %', {'delta_pct': 0.005}),
-            ('MLOS-ELM robust, every sample updated', {'delta_pct': 0.0, 'mode': 'robust',
-                                                       'forgetting': 0.999}),
+            ('MLOS-ELM product (shipped settings)', PRODUCT),
+            ('MLOS-ELM product, instrumental variables', dict(PRODUCT, estimator='iv')),
             ('numpy reference backend, every sample', {'delta_pct': 0.0, 'backend': 'numpy'})]:
         config = plant.net.config.replace(**changes)
         step, pred, updates = mlos_costs(config, x, u, y)

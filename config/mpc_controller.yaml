@@ -23,6 +23,7 @@ mpc_controller:
     output_disturbance_gain: 0.3   # filter gain of the output disturbance estimate (P3, T44)
     max_spectral_radius: 1.05      # refuse models with rho(A) above this
     check_gain_signs: true         # refuse models whose fuel -> ng/np step response is <= 0
+    use_model_health: true         # refuse models the identifier marks as not valid (product mode)
     model_timeout_s: 0.2           # fallback when the latest model is older than this
     release_after_s: 0.2           # fallback longer than this: stop commanding (governor)
     eps_abs: 0.001                 # OSQP tolerances and step size

@@ -163,7 +163,7 @@ def run_mlos_elm(data: ScenarioData, config: IdentifierConfig, horizon: int,
     elm = MLOSELM(config)
     nx = len(STATE_NAMES)
     rejected = invalid = 0
-    keep = set(int(k) for k in keep)
+    keep = {int(k) for k in keep}
     for k in range(n):
         result = elm.step(k, data.x_meas[k], data.u_meas[k], data.y_meas[k],
                           t_s=float(data.t_s[k]))

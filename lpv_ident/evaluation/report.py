@@ -276,14 +276,14 @@ def product_targets(results: Sequence[CaseResult], extras: dict) -> List[dict]:
         limit = _paper_average(True, max)
         worst_avg = {n: max([r.stats[PRODUCT].get('average')[n] for r in noisy]
                             + [s.stats.get('average')[n] for s in sweep]) for n in Y_NAMES}
-        checks.append({'target': 'with noise, k+5 averages <= the paper\'s noisy averages ('
+        checks.append({'target': "with noise, k+5 averages <= the paper's noisy averages ("
                                  + _fmt(limit) + ' %)',
                        'measured': 'worst ' + _fmt(worst_avg) + ' %',
                        'passed': all(worst_avg[n] <= limit[n] for n in Y_NAMES)})
     if clean:
         limit = _paper_average(False, min)
         worst_avg = {n: max(r.stats[PRODUCT].get('average')[n] for r in clean) for n in Y_NAMES}
-        checks.append({'target': 'without noise, k+5 averages <= the paper\'s best altitude ('
+        checks.append({'target': "without noise, k+5 averages <= the paper's best altitude ("
                                  + _fmt(limit) + ' %)',
                        'measured': 'worst ' + _fmt(worst_avg) + ' %',
                        'passed': all(worst_avg[n] <= limit[n] for n in Y_NAMES)})
@@ -291,7 +291,7 @@ def product_targets(results: Sequence[CaseResult], extras: dict) -> List[dict]:
         if sea:
             one = sea[0].one_step_stats[PRODUCT].get('maximum')
             checks.append({'target': 'without noise, one-step (Figure 4) maxima at 0 m <= the '
-                                     'paper\'s (P3 0.18 %, T44 0.12 %)',
+                                     "paper's (P3 0.18 %, T44 0.12 %)",
                            'measured': _fmt(one) + ' %',
                            'passed': all(one[n] <= v for n, v in ONE_STEP_PAPER_MAX_PCT.items())})
     long = extras.get('long_run')
@@ -299,8 +299,8 @@ def product_targets(results: Sequence[CaseResult], extras: dict) -> List[dict]:
         first, last = long.flights[0], long.flights[-1]
         ratios = (last.average[2] / first.average[2], last.maximum[2] / first.maximum[2])
         checks.append({'target': f'long run ({len(long.flights)} flights, noisy, '
-                                 f'{long.altitude_m:g} m): last flight\'s P3 average and maximum '
-                                 f'within {PRODUCT_LONG_RUN_RATIO}x the first\'s',
+                                 f"{long.altitude_m:g} m): last flight's P3 average and maximum "
+                                 f"within {PRODUCT_LONG_RUN_RATIO}x the first's",
                        'measured': f'average {first.average[2]:.4f} -> {last.average[2]:.4f} % '
                                    f'({ratios[0]:.2f}x), maximum {first.maximum[2]:.3f} -> '
                                    f'{last.maximum[2]:.3f} % ({ratios[1]:.2f}x)',
@@ -577,7 +577,7 @@ def write_report(results: Sequence[CaseResult], out_dir: Path,
             one_step_table(results),
             f'## k+{horizon} prediction against the noisy measurement (secondary metric)', '',
             measured_table(results),
-            '## Identified dynamics vs the simulator\'s linearization', '',
+            "## Identified dynamics vs the simulator's linearization", '',
             dynamics_table([row for r in _cases_sorted(results) for row in r.dynamics]
                            + list(extras.get('two_state') or [])),
             f'## When the largest k+{horizon} errors occur', '',

@@ -18,8 +18,8 @@ from dataclasses import dataclass, replace
 import multiprocessing
 from typing import Dict, List, Sequence, Tuple
 
-from lpv_ident.evaluation.experiment import (case_seed, DYNAMICS_TIMES_S, dynamics_rows,
-                                             EvaluationSettings, PAPER, identifier_config,
+from lpv_ident.evaluation.experiment import (case_seed, dynamics_rows, DYNAMICS_TIMES_S,
+                                             EvaluationSettings, identifier_config, PAPER,
                                              PRODUCT, product_config, run_mlos_elm,
                                              simulate_figure3, Y_NAMES)
 from lpv_ident.evaluation.metrics import error_stats, ErrorStats

@@ -69,7 +69,8 @@ class IdentifierConfig:
     Middleton 1988 with ``efra_gain``, ``efra_floor``, ``efra_damping``; 'none'), a first-order
     prefilter of time constant ``prefilter_tau_s`` on every signal (0 = off), the estimator
     ``estimator`` ('ls', or 'iv': instrumental variables with regressors delayed by
-    ``iv_delay`` samples as instruments, exponential forgetting ``iv_forgetting``), and the published model ``linearization`` ('local':
+    ``iv_delay`` samples as instruments, exponential forgetting ``iv_forgetting``), and the
+    published model ``linearization`` ('local':
     the first-order expansion of the identified map about the present operating point;
     'frozen': Eq. 9 at alpha). Model health: a running a-priori error of time constant
     ``health_tau_s`` must stay below ``health_error_pct`` (percent, per output, or one value
@@ -129,8 +130,8 @@ class IdentifierConfig:
             object.__setattr__(self, name, tuple(str(v) for v in getattr(self, name)))
         object.__setattr__(self, 'range_min', tuple(float(v) for v in self.range_min))
         object.__setattr__(self, 'range_max', tuple(float(v) for v in self.range_max))
-        object.__setattr__(self, 'hidden_per_group', tuple(_integer('hidden_per_group', v)
-                                                            for v in self.hidden_per_group))
+        object.__setattr__(self, 'hidden_per_group',
+                           tuple(_integer('hidden_per_group', v) for v in self.hidden_per_group))
         health = self.health_error_pct
         health = (health,) if isinstance(health, (int, float)) else health
         object.__setattr__(self, 'health_error_pct',

@@ -12,7 +12,7 @@ affine, the same model in physical units carries offsets in either mode:
 """
 
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import NamedTuple, Optional, Tuple
 
 from lpv_ident.identification.normalization import Normalizer
 import numpy as np
@@ -36,8 +36,7 @@ class PhysicalLPVModel:
         return self.A @ x + self.B @ u + self.f, self.C @ x + self.D @ u + self.g
 
 
-@dataclass(frozen=True)
-class ModelHealth:
+class ModelHealth(NamedTuple):
     """
     Whether a consumer should trust a model, and why not (product mode).
 
@@ -90,7 +89,7 @@ class LPVModel:
 
     @property
     def offsets(self) -> Tuple[np.ndarray, np.ndarray]:
-        """Return the normalized offsets (f, g), zeros when the model has none."""
+        """Give the normalized offsets f and g, zeros when the model has none."""
         f = self.f if self.f is not None else np.zeros(len(self.state_names))
         g = self.g if self.g is not None else np.zeros(len(self.y_names))
         return f, g

@@ -37,6 +37,8 @@ import numpy as np
 
 REJECT_REASONS = ('wrong_size', 'non_finite', 'out_of_range', 'duplicate', 'out_of_order')
 STATE_FORMAT_VERSION = 2
+#: Health bits -> reason names, filled on first use (few distinct words occur).
+_REASONS: Dict[int, Tuple[str, ...]] = {}
 
 
 def mirrored_placement(group_sizes, slope: float):
@@ -69,7 +71,8 @@ class StepResult:
 
     ``accepted`` is False for a rejected sample (``reason`` in :data:`REJECT_REASONS`,
     ``detail`` says which value); the identifier state is then unchanged. ``gated`` names
-    the signals product mode flagged as faulty in an accepted sample (kept out of training). ``trained`` tells
+    the signals product mode flagged as faulty in an accepted sample (kept out of training).
+    ``trained`` tells
     whether a training pair (k-1 -> k) existed; ``y_prior`` is the a-priori network output for
     the target ``target`` = [x(k), y(k-1)] in physical units (None for the ridge-initializing
     pair, where no weights existed yet), ``error_pct`` its Eq. 15 relative error, ``updated``
@@ -382,9 +385,11 @@ class MLOSELM:
         """Offsets f, g and the health of a product-mode kernel output."""
         ofs = self._offsets
         bits = int(out[5])
-        reasons = tuple(name for bit, name in product.HEALTH_REASONS if bits & bit)
-        health = ModelHealth(valid=not reasons, reasons=reasons,
-                             error_pct=out[ofs[9]:ofs[10]], excitation=float(out[6]))
+        reasons = _REASONS.get(bits)
+        if reasons is None:
+            reasons = _REASONS[bits] = tuple(name for bit, name in product.HEALTH_REASONS
+                                             if bits & bit)
+        health = ModelHealth(not reasons, reasons, out[ofs[9]:ofs[10]], float(out[6]))
         return {'f': out[ofs[7]:ofs[8]], 'g': out[ofs[8]:ofs[9]], 'health': health}
 
     # ---------------------------------------------------------------------------- reference

@@ -76,7 +76,7 @@ def memory_layout(n_x: int, n_u: int, n_y: int, iv_delay: int) -> dict:
     sizes = (('zf_prev', n_reg), ('yf_prev', n_y), ('raw_prev', n_sig), ('zr_prev', n_reg),
              ('filt', n_sig), ('hist', (iv_delay + 1) * n_reg), ('err_ewma', n_out),
              ('sq_ewma', n_out), ('stuck', n_out), ('stuck_ref', n_out), ('raw_prev2', n_sig),
-             ('noise_ewma', n_out), ('counters', 6))
+             ('noise_ewma', n_out), ('counters', 7))
     layout, offset = {}, 0
     for name, size in sizes:
         layout[name] = (offset, size)
@@ -86,8 +86,11 @@ def memory_layout(n_x: int, n_u: int, n_y: int, iv_delay: int) -> dict:
 
 
 # counters: [filter started, previous sample gated, gated run, trained pairs, history count,
-#            history position]
-C_STARTED, C_PREV_GATED, C_GATED_RUN, C_TRAINED, C_HIST_COUNT, C_HIST_POS = range(6)
+#            history position, samples since the prefilter (re)started]
+C_STARTED, C_PREV_GATED, C_GATED_RUN, C_TRAINED, C_HIST_COUNT, C_HIST_POS, C_FILTERED = range(7)
+#: Training waits this many prefilter time constants after the filter (re)starts: before, the
+#: filtered signals do not obey the plant's equations (the filter's own transient).
+SETTLE_TAUS = 6.0
 
 
 @njit(cache=True)
@@ -203,7 +206,7 @@ def update_iv(p_mat, phi, zeta, lam, trace_max):
 @njit(cache=True)
 def initialize_prior(w_in, b_in, group, n_x, n_u, bias, prior_variance, y_norm, weights):
     """
-    Persistence prior: beta such that A = I, B = C = D = 0, f = 0 and g = y(0).
+    Write the persistence prior: beta with A = I, B = C = D = 0, f = 0 and g = y(0).
 
     Each state group's nodes get the least-squares weights that sum its sigmoids to 1 over
     alpha in [-1.5, 1.5] (exactly 1 for mirrored pairs); so do the bias group's nodes, scaled
@@ -327,9 +330,9 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
     center = consts[3 * n_hidden:3 * n_hidden + n_sig]
     half = consts[3 * n_hidden + n_sig:3 * n_hidden + 2 * n_sig]
     alpha_index = int(settings[S_ALPHA])
-    o_zf, o_yf, o_raw, o_zr, o_filt, o_hist, o_err, o_sq, o_stuck, o_sref = (
-        offsets[0], offsets[1], offsets[2], offsets[3], offsets[4], offsets[5], offsets[6],
-        offsets[7], offsets[8], offsets[9])
+    o_zf, o_yf, o_raw, o_zr, o_filt, o_hist, o_sq, o_stuck, o_sref = (
+        offsets[0], offsets[1], offsets[2], offsets[3], offsets[4], offsets[5], offsets[7],
+        offsets[8], offsets[9])
     o_raw2, o_noise, o_cnt = offsets[10], offsets[11], offsets[12]
     size_out = (HEADER + 3 * n_out + n_x * n_x + n_x * n_u + n_out * n_x + n_out * n_u + n_x
                 + 2 * n_out)
@@ -360,8 +363,11 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
     stuck_limit = settings[S_STUCK]
     trained = memory[o_cnt + C_TRAINED]
     innovation = np.zeros(n_out)
-    gate_ready = train and started and trained >= settings[S_WARMUP]
-    if gate_ready:
+    # innovations are computed once a model has been trained (their scale is learned during
+    # the warm-up), the gate acts after the warm-up
+    watching = train and started and trained >= 1.0
+    gate_ready = watching and trained >= settings[S_WARMUP]
+    if watching:
         # states: one step from the previous raw sample; outputs: the output map at this one
         z_prev = memory[o_zr:o_zr + n_reg].copy()
         regressor(w_in, b_in, group, z_prev, z_prev[alpha_index], o_vec)
@@ -393,14 +399,14 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
                 memory[o_noise + m] = noise_decay * memory[o_noise + m] + (
                     1.0 - noise_decay) * abs(second) * to_pct / half[signal]
             moved = abs(predicted[m] - memory[o_sref + m])
-            if stuck_limit > 0.0 and memory[o_stuck + m] >= stuck_limit and (
+            if gate_ready and stuck_limit > 0.0 and memory[o_stuck + m] >= stuck_limit and (
                     memory[o_noise + m] > settings[S_STUCK_NOISE]
                     or (moved > sigma * math.sqrt(memory[o_sq + m])
                         and moved * to_pct > STUCK_MOVE_PCT)):
                 stuck_bits |= 1 << signal
             # innovation test against the running RMS a-priori error
             scale = math.sqrt(memory[o_sq + m])
-            if (sigma > 0.0 and abs(innovation[m]) > sigma * scale
+            if (gate_ready and sigma > 0.0 and abs(innovation[m]) > sigma * scale
                     and abs(innovation[m]) * to_pct > floor):
                 gated_bits |= 1 << signal
     else:
@@ -439,17 +445,23 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
             memory[o_raw2 + i] = memory[o_raw + i] if started else raw[i]
             memory[o_raw + i] = raw[i]
     else:
-        if gate_ready:
-            decay = 1.0 - 1.0 / GATE_SCALE_SAMPLES
+        if watching:
+            # running mean square of the innovations: a plain mean over the first samples,
+            # then exponential with a time constant of GATE_SCALE_SAMPLES
+            weight = max(1.0 / trained, 1.0 / GATE_SCALE_SAMPLES)
             for m in range(n_out):
-                memory[o_sq + m] = decay * memory[o_sq + m] + (1.0 - decay) * (
+                memory[o_sq + m] = (1.0 - weight) * memory[o_sq + m] + weight * (
                     innovation[m] * innovation[m])
         # ------------------------------------------------------------ prefilter
+        # the filter restarts at the first sample of a stream and after a gap
+        restart = not started or not train
         for i in range(n_sig):
-            if started and pole > 0.0:
+            if not restart and pole > 0.0:
                 memory[o_filt + i] = pole * memory[o_filt + i] + (1.0 - pole) * raw[i]
             else:
                 memory[o_filt + i] = raw[i]
+        memory[o_cnt + C_FILTERED] = 0.0 if restart else memory[o_cnt + C_FILTERED] + 1.0
+        settle = SETTLE_TAUS / -math.log(pole) if pole > 0.0 else 0.0
         z_f = np.empty(n_reg)
         for i in range(n_reg):
             z_f[i] = (memory[o_filt + i] - center[i]) / half[i]
@@ -461,7 +473,8 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
                              settings[S_PRIOR], y_f, weights)
             weights_prior[:, :] = weights
             out[1] = OUTCOME_INITIALIZED
-        elif train and memory[o_cnt + C_PREV_GATED] < 0.5 and not repeating:
+        elif (train and memory[o_cnt + C_PREV_GATED] < 0.5 and not repeating
+              and memory[o_cnt + C_FILTERED] >= settle):
             out[1] = _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u,
                             settings, weights, weights_prior, memory, offsets, o_vec, out)
             memory[o_cnt + C_TRAINED] += 1.0
@@ -494,7 +507,6 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
                      gated_bits, out):
     """Write alpha, the model about the operating point ``z_op`` and its health into ``out``."""
     n_hidden = w_in.size
-    n_reg = n_x + n_u
     n_out = weights.shape[1] - n_hidden
     alpha_index = int(settings[S_ALPHA])
     o_err, o_cnt = offsets[6], offsets[12]
@@ -516,7 +528,7 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
     for j in range(n_hidden):
         if not (p_mat[j, j] > 0.0 and math.isfinite(p_mat[j, j])):
             health |= HEALTH_COVARIANCE
-    if spectral_radius(out, ofs_model, n_x) > settings[S_RADIUS]:
+    if spectral_radius(out, ofs_model, n_x) > settings[S_RADIUS] + 1e-9:   # rounding
         health |= HEALTH_UNSTABLE
     if gated_bits or memory[o_cnt + C_PREV_GATED] > 0.5:
         health |= HEALTH_SENSOR_FAULT
@@ -545,9 +557,8 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
     n_hidden = w_in.size
     n_reg = n_x + n_u
     n_out = weights.shape[1] - n_hidden
-    o_zf, o_yf, o_raw, o_zr, o_hist, o_err, o_cnt = (offsets[0], offsets[1], offsets[2],
-                                                      offsets[3], offsets[5], offsets[6],
-                                                      offsets[12])
+    o_zf, o_yf, o_raw, o_zr = offsets[0], offsets[1], offsets[2], offsets[3]
+    o_hist, o_err, o_cnt = offsets[5], offsets[6], offsets[12]
     weights_prior[:, :] = weights
     # Honest a-priori output (Eq. 12 before the update) from the previous RAW sample, against
     # the raw target t = [x(k), y(k-1)] (Eq. 15); training uses the filtered pair below.

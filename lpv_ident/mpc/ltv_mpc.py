@@ -57,8 +57,8 @@ SOFT_OUTPUTS = (('ng_pct', 0, 'ng_max_pct'), ('p3_kpa', 2, 'p3_max_kpa'),
                 ('t44_k', 3, 't44_max_k'))
 NP_ROW = 1
 GPS_PER_KGPS = 1000.0
-STATUSES = ('ok', 'no_model', 'model_timeout', 'invalid_model', 'non_finite_model',
-            'unstable_model', 'implausible_gain', 'qp_failed', 'released')
+STATUSES = ('ok', 'no_model', 'model_timeout', 'invalid_model', 'untrusted_model',
+            'non_finite_model', 'unstable_model', 'implausible_gain', 'qp_failed', 'released')
 
 
 @dataclass(frozen=True)
@@ -70,8 +70,10 @@ class MPCConfig:
     ``rho_quad`` per percent (and percent^2) of a soft-limit excess. Limits in physical units;
     ``wf_rate_max_kgps_per_s`` bounds every move. Fallback: ``max_spectral_radius`` of A,
     ``check_gain_signs`` (fuel-to-ng and fuel-to-np step responses over the horizon must be
-    positive), ``model_timeout_s`` (older model = fallback), ``release_after_s`` (fallback
-    duration after which no command is given any more).
+    positive), ``use_model_health`` (a model the identifier marks as not valid, product
+    mode's health word, is refused as 'untrusted_model'), ``model_timeout_s`` (older model =
+    fallback), ``release_after_s`` (fallback duration after which no command is given any
+    more).
     """
 
     horizon: int = 20
@@ -94,6 +96,7 @@ class MPCConfig:
     output_disturbance_gain: float = 0.3
     max_spectral_radius: float = 1.05
     check_gain_signs: bool = True
+    use_model_health: bool = True
     model_timeout_s: float = 0.2
     release_after_s: float = 0.2
     eps_abs: float = 1.0e-3
@@ -128,9 +131,9 @@ class MPCConfig:
         as_scalar('max_spectral_radius', self.max_spectral_radius, 0.5, 2.0)
         as_scalar('model_timeout_s', self.model_timeout_s, 0.0, 1e6, low_inclusive=False)
         as_scalar('release_after_s', self.release_after_s, 0.0, 1e6)
-        if not isinstance(self.check_gain_signs, bool):
-            raise InputError(f'check_gain_signs must be true or false, '
-                             f'got {self.check_gain_signs!r}')
+        for name in ('check_gain_signs', 'use_model_health'):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f'{name} must be true or false, got {getattr(self, name)!r}')
 
     @property
     def du_max_gps(self) -> float:
@@ -319,6 +322,13 @@ class LTVMPC:
         trusted on an older estimate).
         """
         t_s = as_scalar('t_s', t_s)
+        health = getattr(model, 'health', None)
+        if self.config.use_model_health and health is not None and not health.valid:
+            # the identifier says not to trust it (product mode's health word)
+            self.model, self.model_t_s = None, t_s
+            self.model_status = ('untrusted_model', 'identifier health: '
+                                 + ', '.join(health.reasons))
+            return 'untrusted_model'
         try:
             phys = as_physical(model)
         except InputError as exc:

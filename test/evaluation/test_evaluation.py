@@ -4,11 +4,11 @@ import csv
 
 from lpv_ident.evaluation import paper_table1
 from lpv_ident.evaluation.cli import main
-from lpv_ident.evaluation.experiment import (build_eme, eme_trims, EvaluationSettings,
-                                             PARAMETER_NAMES, run_evaluation,
+from lpv_ident.evaluation.experiment import (build_eme, eme_trims, EvaluationSettings, PAPER,
+                                             PARAMETER_NAMES, PRODUCT, run_evaluation,
                                              simulate_figure3, Y_NAMES)
 from lpv_ident.evaluation.metrics import error_stats, relative_errors_pct
-from lpv_ident.evaluation.report import evaluate_targets, write_report
+from lpv_ident.evaluation.report import evaluate_targets, product_targets, write_report
 from lpv_ident.utils.validation import InputError
 import numpy as np
 import pytest
@@ -73,7 +73,8 @@ def test_pipeline_cases_and_statistics(short_results):
     settings, results = short_results
     assert [(r.altitude_m, r.noisy) for r in results] == list(settings.cases())
     for result in results:
-        assert set(result.stats) == {'MLOS-ELM', 'MLOS-ELM robust', 'EME', 'RLS'}
+        assert set(result.stats) == {PAPER, PRODUCT, 'EME', 'RLS'}
+        assert set(result.measured_stats) == set(result.stats)
         n = result.t_s.size
         assert n == 601
         # every method forecast the same samples; the first p samples cannot be forecast
@@ -83,7 +84,7 @@ def test_pipeline_cases_and_statistics(short_results):
             assert stats.n_samples == int(result.eval_mask.sum())
             assert np.all(stats.maximum >= stats.average)
             assert np.all(np.isfinite(stats.average)), name
-        parameters = result.runs['MLOS-ELM'].parameters
+        parameters = result.runs[PAPER].parameters
         assert parameters.shape == (n, len(PARAMETER_NAMES))
         assert np.isfinite(parameters[-1]).all()
 
@@ -123,26 +124,41 @@ def test_pipeline_writes_table_and_figures(short_results, tmp_path):
     assert table.count('\n') == 2 + 4 * 3
     assert 'DD-LPV (paper) T44' in table and 'RLS (ours) ng' in table
     report = paths['report_md'].read_text()
-    assert 'Targets for MLOS-ELM:' in report and report.count('**') >= 8
-    assert '| 3000 m | yes | MLOS-ELM | ' in report.split('## Identifier counters')[1]
+    assert f'Targets for {PAPER} (issue 5):' in report and report.count('**') >= 8
+    assert f'Targets for {PRODUCT} (issue 14):' in report
+    assert f'| 3000 m | yes | {PRODUCT} | ' in report.split('## Identifier counters')[1]
+    assert '(secondary metric)' in report
     assert '## Simulator events' in report
 
 
 def test_targets_known_case(short_results):
     _, results = short_results
-    checks = evaluate_targets(results, 'MLOS-ELM')
+    checks = evaluate_targets(results, PAPER)
     assert len(checks) == 4
-    clean_worst = max(r.stats['MLOS-ELM'].average[2] for r in results if not r.noisy)
+    clean_worst = max(r.stats[PAPER].average[2] for r in results if not r.noisy)
     assert checks[1]['passed'] == (clean_worst <= 0.0896 and all(
-        r.stats['MLOS-ELM'].average[i] <= limit for r in results if not r.noisy
+        r.stats[PAPER].average[i] <= limit for r in results if not r.noisy
         for i, limit in enumerate((0.0115, 0.0025, 0.0896, 0.0471))))
-    noisy_worst = max(r.stats['MLOS-ELM'].maximum.max() for r in results if r.noisy)
+    noisy_worst = max(r.stats[PAPER].maximum.max() for r in results if r.noisy)
     assert checks[2]['passed'] == (noisy_worst <= 1.1)
+
+
+def test_product_targets_follow_the_measurements(short_results):
+    _, results = short_results
+    checks = {c['target'].split(' (')[0]: c for c in product_targets(results, {})}
+    noisy_max = max(r.stats[PRODUCT].maximum.max() for r in results if r.noisy)
+    first = next(c for t, c in checks.items() if t.startswith('with noise, k+5 maximum'))
+    assert first['passed'] == (noisy_max <= 0.5)
+    rls = next(c for t, c in checks.items() if t.startswith('beats RLS on at least'))
+    won = sum(1 for r in results for i in range(4)
+              if r.stats[PRODUCT].average[i] < r.stats['RLS'].average[i])
+    assert rls['measured'] == f'{won}/16 won'
 
 
 def test_cli_main_quick(tmp_path):
     code = main(['--output-dir', str(tmp_path), '--altitudes', '1000', '--duration-s', '6',
-                 '--noise', 'no', '--no-robust', '--workers', '1', '--no-progress'])
+                 '--noise', 'no', '--seeds', '0', '--long-run-flights', '0', '--no-two-state',
+                 '--workers', '1', '--no-progress'])
     assert code == 0
     assert (tmp_path / 'table1.md').is_file() and (tmp_path / 'figure8_parameters_noisy.png')
 
@@ -173,7 +189,7 @@ def test_error_stats_time_of_maximum():
 
 
 def test_workers_give_identical_results():
-    settings = EvaluationSettings(altitudes_m=(2000.0,), duration_s=4.0, robust=False)
+    settings = EvaluationSettings(altitudes_m=(2000.0,), duration_s=4.0, product=False)
     serial = run_evaluation(settings, workers=1, progress=False)
     parallel = run_evaluation(settings, workers=2, progress=False)
     assert [(r.altitude_m, r.noisy) for r in parallel] == [(2000.0, False), (2000.0, True)]

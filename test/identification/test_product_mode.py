@@ -1,0 +1,386 @@
+"""Product mode: placement, prior, forgetting, prefilter, IV, linearization, health, gating."""
+
+from lpv_ident.identification import product_kernels as pk
+from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.mlos_elm import mirrored_placement, MLOSELM
+from lpv_ident.identification.prediction import predict
+from lpv_plants import RANGES_MAX, RANGES_MIN
+import numpy as np
+import pytest
+
+
+def product_config(**changes) -> IdentifierConfig:
+    """Product mode over the synthetic plant's ranges."""
+    return IdentifierConfig(range_min=RANGES_MIN, range_max=RANGES_MAX).replace(**changes)
+
+
+class AffinePlant:
+    """
+    A known LPV plant inside product mode's model class, in normalized units.
+
+    x+ = A(a) x + B(a) u + f, y = C(a) x + D(a) u + g with coefficients affine in the
+    mirrored sigmoid of alpha = x1 (slope ``slope``), which the bias group and the mirrored
+    pairs represent exactly.
+    """
+
+    def __init__(self, config: IdentifierConfig, varying: bool = True):
+        self.config = config
+        self.norm = config.normalizer()
+        self.varying = varying
+
+    def coefficients(self, alpha):
+        s = 1.0 / (1.0 + np.exp(-self.config.slope * alpha)) - 0.5 if self.varying else 0.0
+        a = np.array([[0.90 + 0.04 * s, 0.02], [0.05 * s, 0.95]])
+        b = np.array([[0.08 + 0.02 * s], [0.03]])
+        c = np.array([[0.5 + 0.1 * s, 0.2], [0.3, -0.2 + 0.05 * s]])
+        d = np.array([[0.3], [0.4 - 0.1 * s]])
+        f = np.array([0.01, -0.02 + 0.01 * s])
+        g = np.array([0.1 * s, 0.05])
+        return a, b, c, d, f, g
+
+    def simulate(self, n: int, seed: int = 3, hold: int = 9):
+        """Return physical (x, u, y) of a run excited by random steps held ``hold`` samples."""
+        rng = np.random.default_rng(seed)
+        x = np.zeros((n, 2))
+        u = np.zeros((n, 1))
+        y = np.zeros((n, 2))
+        level = 0.0
+        for k in range(n):
+            if k % hold == 0:
+                level = rng.uniform(-0.6, 0.6)
+            u[k, 0] = level
+            a, b, c, d, f, g = self.coefficients(x[k, 0])
+            y[k] = c @ x[k] + d @ u[k] + g
+            if k + 1 < n:
+                x[k + 1] = a @ x[k] + b @ u[k] + f
+        return (self.norm.denormalize(x, index=[0, 1]), self.norm.denormalize(u, index=[2]),
+                self.norm.denormalize(y, index=[3, 4]))
+
+
+def run(ident, x, u, y, start=0):
+    return [ident.step(start + k, x[k], u[k], y[k]) for k in range(len(x))]
+
+
+# ------------------------------------------------------------------------------ structure
+def test_mirrored_placement_is_seed_free_and_pairs_sum_to_one():
+    w, b = mirrored_placement((2, 4, 3), slope=2.0)
+    assert w.size == 9
+    alpha = np.linspace(-2, 2, 11)
+    h = 1.0 / (1.0 + np.exp(-(np.outer(alpha, w) + b)))
+    for pair in ((0, 1), (2, 3), (4, 5), (6, 7)):
+        np.testing.assert_allclose(h[:, pair[0]] + h[:, pair[1]], 1.0, rtol=1e-12)
+    # centres of a 4-node group at -1/3 and +1/3, the odd node rising at 0
+    np.testing.assert_allclose(-b[2:6:2] / w[2:6:2], [-1 / 3, 1 / 3])
+    assert (w[8], b[8]) == (2.0, 0.0)
+    one, two = MLOSELM(product_config(seed=1)), MLOSELM(product_config(seed=9))
+    np.testing.assert_array_equal(one.W, two.W)
+    np.testing.assert_array_equal(one.b, two.b)
+    drawn = MLOSELM(product_config(placement='random', seed=9))
+    assert not np.array_equal(drawn.W, one.W)
+
+
+def test_bias_group_multiplies_a_constant():
+    ident = MLOSELM(product_config())
+    assert ident.config.group_sizes == (2, 2, 2, 2)
+    assert ident.W.size == 8 and list(ident.group_of_node) == [0, 0, 1, 1, 2, 2, 3, 3]
+    z = np.array([0.3, -0.2, 0.5])
+    o_vec = ident.regressor(z)
+    np.testing.assert_allclose(o_vec[6:], ident.hidden(0.3)[6:])
+    np.testing.assert_allclose(o_vec[:2], ident.hidden(0.3)[:2] * 0.3)
+    assert MLOSELM(product_config(bias_nodes=0)).W.size == 6
+
+
+def test_first_sample_gives_the_persistence_prior():
+    plant = AffinePlant(product_config())
+    x, u, y = plant.simulate(3)
+    ident = MLOSELM(plant.config)
+    first = ident.step(0, x[0], u[0], y[0])
+    model = first.model
+    assert first.accepted and first.updated and not first.trained
+    np.testing.assert_allclose(model.A, np.eye(2), atol=1e-12)
+    np.testing.assert_allclose(model.B, 0.0, atol=1e-12)
+    np.testing.assert_allclose(model.C[2:], 0.0, atol=1e-12)
+    np.testing.assert_allclose(model.D, 0.0, atol=1e-12)
+    f, g = model.offsets
+    np.testing.assert_allclose(f, 0.0, atol=1e-12)
+    np.testing.assert_allclose(g[2:], plant.norm.normalize(y[0], index=[3, 4]), atol=1e-12)
+    np.testing.assert_allclose(ident.P, 1000.0 * np.eye(8))
+    forecast = predict(model, x[0], 5, u0=u[0])
+    np.testing.assert_allclose(forecast.x[-1], x[0], rtol=1e-12)
+    np.testing.assert_allclose(forecast.y[-1], np.r_[x[0], y[0]], rtol=1e-12)
+    assert model.health.reasons == ('warming_up', 'low_excitation')
+    assert not model.valid
+
+
+# ------------------------------------------------------------------------------ identification
+@pytest.mark.parametrize('method, forgetting, tol_pct, tol', [
+    ('none', 1.0, 1e-4, 2e-4), ('directional', 1.0, 1e-4, 2e-4),
+    # forgetting keeps adapting to the newest samples: close, not exact
+    ('directional', 0.97, 1e-3, 1e-3), ('exponential', 0.999, 1e-2, 5e-3)])
+def test_identifies_a_plant_in_its_model_class(method, forgetting, tol_pct, tol):
+    config = product_config(prefilter_tau_s=0.0, linearization='frozen', delta_pct=0.0,
+                            forgetting_method=method, forgetting=forgetting,
+                            prior_variance=1e6)
+    plant = AffinePlant(config)
+    x, u, y = plant.simulate(4000)
+    ident = MLOSELM(config)
+    results = run(ident, x, u, y)
+    errors = np.array([np.abs(r.error_pct) for r in results[2000:]])
+    assert errors.max() < tol_pct
+    lo, hi = np.percentile(plant.norm.normalize(x[:, 0], index=[0]), [10, 90])
+    for alpha in np.linspace(lo, hi, 5):
+        model = ident.model_at(plant.norm.denormalize(alpha, index=0))
+        truth = plant.coefficients(alpha)
+        for got, want in zip((model.A, model.B, model.C[2:], model.D[2:], *model.offsets),
+                             truth[:4] + (truth[4], np.r_[0.0, 0.0, truth[5]])):
+            np.testing.assert_allclose(got, want, atol=tol)
+    assert results[-1].model.valid, results[-1].model.health
+
+
+def test_directional_forgetting_with_factor_one_is_plain_rls():
+    config = product_config(prefilter_tau_s=0.0, delta_pct=0.0)
+    x, u, y = AffinePlant(config).simulate(600)
+    plain = MLOSELM(config.replace(forgetting_method='none'))
+    directional = MLOSELM(config.replace(forgetting_method='directional', forgetting=1.0))
+    run(plain, x, u, y)
+    run(directional, x, u, y)
+    np.testing.assert_allclose(directional.beta, plain.beta, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(directional.P, plain.P, rtol=1e-7, atol=1e-10)
+
+
+def test_directional_forgetting_keeps_the_prior_in_unexcited_directions():
+    p_mat = 10.0 * np.eye(3)
+    phi = np.array([1.0, 0.0, 0.0])
+    for _ in range(200):
+        pk.update_directional(p_mat, phi, 0.9)
+    assert p_mat[0, 0] < 1.0            # the excited direction is learned (and forgotten)
+    np.testing.assert_allclose(p_mat[1:, 1:], 10.0 * np.eye(2))   # the others keep the prior
+    plain = 10.0 * np.eye(3)
+    for _ in range(200):
+        pk.update_exponential(plain, phi, 0.9, 1e9)
+    assert plain[1, 1] > 1e6            # exponential forgetting winds up unexcited directions
+
+
+def test_efra_keeps_p_between_its_bounds_without_excitation():
+    p_mat = 1.0 * np.eye(2)
+    phi = np.array([1.0, 0.0])
+    for _ in range(20000):
+        pk.update_efra(p_mat, phi, 0.99, 0.5, 0.005, 0.005)
+    eig = np.linalg.eigvalsh(p_mat)
+    assert 0.0 < eig[0] and eig[-1] < 20.0    # bounded above although direction 2 is idle
+
+
+def test_prefilter_leaves_a_linear_model_unchanged():
+    config = product_config(prefilter_tau_s=0.5, delta_pct=0.0, forgetting_method='none',
+                            prior_variance=1e6, gate_sigma=0.0)
+    plant = AffinePlant(config, varying=False)
+    x, u, y = plant.simulate(4000, hold=1)   # white input: excitation left after filtering
+    ident = MLOSELM(config)
+    run(ident, x, u, y)
+    truth = plant.coefficients(0.0)
+    model = ident.model
+    np.testing.assert_allclose(model.A, truth[0], atol=5e-4)
+    np.testing.assert_allclose(model.B, truth[1], atol=5e-4)
+    np.testing.assert_allclose(model.offsets[0], truth[4], atol=5e-4)
+
+
+def test_instrumental_variables_are_consistent_where_least_squares_is_biased():
+    # y = 0.8 x + e with x measured with noise as large as its signal: least squares is
+    # attenuated by var(x)/(var(x) + var(noise)); delayed regressors as instruments are not.
+    rng = np.random.default_rng(5)
+    n = 40000
+    signal = np.zeros(n)
+    for k in range(1, n):
+        signal[k] = 0.98 * signal[k - 1] + 0.2 * rng.standard_normal()
+    measured = signal + 0.9 * rng.standard_normal(n)
+    target = 0.8 * signal + 0.05 * rng.standard_normal(n)
+    p_ls, p_iv = 1e3 * np.eye(1), 1e3 * np.eye(1)
+    beta_ls = beta_iv = 0.0
+    for k in range(3, n):
+        phi = np.array([measured[k]])
+        gain = pk.update_plain(p_ls, phi)
+        beta_ls += gain[0] * (target[k] - phi[0] * beta_ls)
+        gain = pk.update_iv(p_iv, phi, np.array([measured[k - 3]]), 1.0, 1e9)
+        beta_iv += gain[0] * (target[k] - phi[0] * beta_iv)
+    attenuation = signal.var() / (signal.var() + 0.81)
+    assert beta_ls == pytest.approx(0.8 * attenuation, rel=0.1)
+    assert beta_iv == pytest.approx(0.8, rel=0.05)
+
+
+def test_local_linearization_is_the_jacobian_of_the_identified_map():
+    config = product_config(prefilter_tau_s=0.0)
+    x, u, y = AffinePlant(config).simulate(1500)
+    ident = MLOSELM(config)
+    run(ident, x, u, y)
+    model = ident.model
+    start = ident._layout['zf_prev'][0]
+    z_op = ident._memory[start:start + 3].copy()
+
+    def f_map(z):
+        return ident.regressor(z) @ ident.beta
+
+    eps = 1e-6
+    jac = np.column_stack([(f_map(z_op + eps * e) - f_map(z_op - eps * e)) / (2 * eps)
+                           for e in np.eye(3)])
+    np.testing.assert_allclose(model.A, jac[:2, :2], atol=1e-7)
+    np.testing.assert_allclose(model.B, jac[:2, 2:], atol=1e-7)
+    np.testing.assert_allclose(model.C[2:], jac[2:, :2], atol=1e-7)
+    np.testing.assert_allclose(model.D[2:], jac[2:, 2:], atol=1e-7)
+    f, g = model.offsets
+    # the affine model equals the identified map at the operating point
+    np.testing.assert_allclose(model.A @ z_op[:2] + model.B @ z_op[2:] + f, f_map(z_op)[:2],
+                               atol=1e-12)
+    np.testing.assert_allclose((model.C @ z_op[:2] + model.D @ z_op[2:] + g)[2:],
+                               f_map(z_op)[2:], atol=1e-12)
+    frozen = MLOSELM(config.replace(linearization='frozen'))
+    run(frozen, x, u, y)
+    assert not np.allclose(frozen.model.A, model.A)
+
+
+# ------------------------------------------------------------------------------ health, gating
+def test_health_tells_warm_up_error_and_instability():
+    config = product_config(warmup_samples=50)
+    plant = AffinePlant(config)
+    x, u, y = plant.simulate(900)
+    ident = MLOSELM(config)
+    results = run(ident, x, u, y)
+    assert 'warming_up' in results[40].model.health.reasons
+    assert results[-1].model.valid, results[-1].model.health
+    assert results[-1].model.health.error_pct.shape == (4,)
+    # an A with spectral radius ~0.95 is unstable for a limit of 0.5
+    strict = MLOSELM(config.replace(max_spectral_radius=0.5))
+    assert 'unstable' in run(strict, x, u, y)[-1].model.health.reasons
+    # a plant that changes abruptly (outputs 5 % up): gated as a sensor fault first ...
+    shifted = run(ident, x, u, y * 1.05, start=900)
+    assert all('sensor_fault' in r.model.health.reasons for r in shifted[1:50])
+    # ... and without the gate the running a-priori error goes above its limit
+    open_gate = MLOSELM(config.replace(gate_sigma=0.0))
+    run(open_gate, x, u, y)
+    shifted = run(open_gate, x, u, y * 1.05, start=900)
+    assert any('error_high' in r.model.health.reasons for r in shifted[:200])
+    assert shifted[-1].model.valid
+
+
+def _noisy(values, seed):
+    rng = np.random.default_rng(seed)
+    return values * (1.0 + 0.002 * rng.uniform(-1.0, 1.0, values.shape))
+
+
+@pytest.mark.parametrize('fault', ['offset', 'stuck'])
+def test_in_range_sensor_faults_are_flagged_not_learned(fault):
+    config = product_config()
+    x, u, y = AffinePlant(config).simulate(3000, seed=8)
+    x, u, y = _noisy(x, 1), _noisy(u, 2), _noisy(y, 3)
+    clean = MLOSELM(config)
+    reference = run(clean, x, u, y)
+    faulty_y = y.copy()
+    window = slice(1500, 1750)     # 5 s at 50 Hz, inside the ranges
+    faulty_y[window, 0] = y[window, 0] * 0.7 if fault == 'offset' else y[1500, 0]
+    assert not MLOSELM(config).normalizer.out_of_range(
+        np.r_[x[1600], u[1600], faulty_y[1600]], config.range_margin)
+    ident = MLOSELM(config)
+    results = run(ident, x, u, faulty_y)
+    gated = [k for k, r in enumerate(results) if 'p3_kpa' in r.gated]
+    first = 1500 if fault == 'offset' else 1500 + config.stuck_samples
+    assert gated and gated[0] <= first + 1 and gated[-1] == 1749
+    assert len(gated) >= 1749 - first
+    assert all(not r.trained for r in results[first + 1:1750])
+    assert all('sensor_fault' in r.model.health.reasons for r in results[first + 1:1750])
+    assert ident.counters()['gated'] == len([r for r in results if r.gated])
+    # 10 s after the fault the P3 one-step a-priori error is back within 1.5x of the
+    # fault-free run's (the fault was not learned)
+    late = slice(2250, 3000)
+    faulty_error = np.mean([abs(r.error_pct[2]) for r in results[late]])
+    clean_error = np.mean([abs(r.error_pct[2]) for r in reference[late]])
+    assert faulty_error <= 1.5 * clean_error
+
+
+def test_no_gating_on_clean_or_noisy_data_without_faults():
+    config = product_config()
+    x, u, y = AffinePlant(config).simulate(3000, seed=9)
+    for data in ((x, u, y), (_noisy(x, 4), _noisy(u, 5), _noisy(y, 6))):
+        ident = MLOSELM(config)
+        run(ident, *data)
+        assert ident.counters()['gated'] == 0
+
+
+# ------------------------------------------------------------------------------ engineering
+def test_save_restore_continues_bit_identically(tmp_path):
+    config = product_config(estimator='iv')
+    x, u, y = AffinePlant(config).simulate(1400)
+    reference, first = MLOSELM(config), MLOSELM(config)
+    run(reference, x[:700], u[:700], y[:700])
+    run(first, x[:700], u[:700], y[:700])
+    path = tmp_path / 'state.npz'
+    first.save(path)
+    restored = MLOSELM.load(path)
+    assert restored.counters() == reference.counters()
+    np.testing.assert_array_equal(restored.model.A, reference.model.A)
+    assert restored.model.health.reasons == reference.model.health.reasons
+    np.testing.assert_array_equal(restored.model.health.error_pct,
+                                  reference.model.health.error_pct)
+    for k in range(700, 1400):
+        a = reference.step(k, x[k], u[k], y[k])
+        b = restored.step(k, x[k], u[k], y[k])
+        np.testing.assert_array_equal(a.model.A, b.model.A)
+        np.testing.assert_array_equal(a.model.g, b.model.g)
+    np.testing.assert_array_equal(restored.P, reference.P)
+
+
+def test_compiled_kernel_matches_its_python_execution():
+    config = product_config()
+    x, u, y = AffinePlant(config).simulate(800)
+    x, u, y = _noisy(x, 7), _noisy(u, 8), _noisy(y, 9)
+    fast = MLOSELM(config.replace(backend='numba'))
+    slow = MLOSELM(config.replace(backend='numpy'))
+    for k in range(800):
+        a, b = fast.step(k, x[k], u[k], y[k]), slow.step(k, x[k], u[k], y[k])
+        assert (a.updated, a.gated, a.model.health.reasons) == (
+            b.updated, b.gated, b.model.health.reasons)
+    np.testing.assert_allclose(fast.beta, slow.beta, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(fast.model.A, slow.model.A, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize('changes, match', [
+    ({'mode': 'robust'}, 'mode must be one of'),
+    ({'forgetting_method': 'magic'}, 'forgetting_method'),
+    ({'placement': 'grid'}, 'placement'),
+    ({'estimator': 'tls'}, 'estimator'),
+    ({'linearization': 'none'}, 'linearization'),
+    ({'health_error_pct': [1.0, 2.0]}, 'health_error_pct must have 1 or 4'),
+    ({'bias_nodes': -1}, 'bias_nodes'),
+    ({'iv_delay': 0}, 'iv_delay'),
+    ({'warmup_samples': 2.5}, 'warmup_samples must be an integer'),
+    ({'prefilter_tau_s': -0.1}, 'prefilter_tau_s'),
+    ({'prior_variance': 0.0}, 'prior_variance'),
+])
+def test_bad_product_settings_are_refused(changes, match):
+    with pytest.raises(ValueError, match=match):
+        product_config(**changes)
+
+
+def noisy_soak(ident, n_samples, x, u, y, seed=11):
+    """Drive ``ident`` with noisy repetitions of (x, u, y); yield P's health every 10^4."""
+    n = len(x)
+    rng = np.random.default_rng(seed)
+    for k in range(n_samples):
+        j = k % n
+        noise = 1.0 + 0.002 * rng.uniform(-1.0, 1.0, 5)
+        ident.step(k, x[j] * noise[:2], u[j] * noise[2:3], y[j] * noise[3:])
+        if k % 10000 == 9999:
+            yield k, ident.covariance_health()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('method', ['directional', 'exponential'])
+def test_p_stays_spd_and_bounded_over_a_million_samples(method):
+    config = product_config(forgetting_method=method,
+                            forgetting=0.97 if method == 'directional' else 0.995)
+    x, u, y = AffinePlant(config).simulate(20000, seed=12)
+    ident = MLOSELM(config)
+    for k, health in noisy_soak(ident, 1_000_000, x, u, y):
+        assert health['positive_definite'], (k, health)
+        assert health['asymmetry'] <= 1e-9 * health['max_eig'], (k, health)
+        assert health['trace'] <= max(config.p_trace_max, 8 * config.prior_variance) * (1 + 1e-9)
+    assert ident.n_updates > 900_000
+    assert np.all(np.isfinite(ident.beta))
