@@ -29,10 +29,10 @@ def test_record_then_replay_reproduces_the_live_models(tmp_path, storage):
                            what='recorder on /forecast_error')
         rows = engine_like_rows(250, seed=8)
         s.publish(sample_message(k, row, stream_id=5) for k, row in enumerate(rows))
-        s.probe.spin_until(lambda: len(s.models) == 249, what='all models')
-        s.probe.spin_until(lambda: len(s.errors) == 244, what='all forecast errors')
-        expected = {'count./sample': '250', 'count./model': '249',
-                    'count./forecast_error': '244'}
+        s.probe.spin_until(lambda: len(s.models) == 250, what='all models')
+        s.probe.spin_until(lambda: len(s.errors) == 245, what='all forecast errors')
+        expected = {'count./sample': '250', 'count./model': '250',
+                    'count./forecast_error': '245'}
 
         def stored():
             diag = s.diagnostics_of('recorder')
@@ -47,16 +47,16 @@ def test_record_then_replay_reproduces_the_live_models(tmp_path, storage):
     assert info['version'] == 9 and info['storage_identifier'] == storage
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in info['topics_with_message_count']}
-    assert counts == {'/sample': 250, '/model': 249, '/forecast_error': 244}
+    assert counts == {'/sample': 250, '/model': 250, '/forecast_error': 245}
     model_qos = [t['topic_metadata']['offered_qos_profiles'] for t in
                  info['topics_with_message_count'] if t['topic_metadata']['name'] == '/model']
     assert model_qos[0][0]['durability'] == 'transient_local'
 
     result = replay.replay(bag_path, IdentifierStage(MLOSELM(IdentifierConfig())))
-    assert result.n_samples == 250 and len(result.models) == 249
-    assert result.n_errors == 244
+    assert result.n_samples == 250 and len(result.models) == 250
+    assert result.n_errors == 245
     cmp = replay.compare_models(result.models, replay.recorded_models(bag_path))
-    assert cmp['compared'] == 249 and cmp['identical'] == 249, cmp
+    assert cmp['compared'] == 250 and cmp['identical'] == 250, cmp
     assert cmp['only_recorded'] == [] and cmp['only_replayed'] == []
 
 
@@ -80,7 +80,7 @@ def test_replay_command_line_reports_identity(tmp_path, capsys):
     assert replay.main([str(path), '--params-file', '']) == 0
     out = capsys.readouterr().out
     assert 'replayed 80 samples from /engine1/sample' in out
-    assert '79 models' in out
+    assert '80 models' in out
     assert 'no recorded models' in out
 
 

@@ -189,17 +189,17 @@ def test_identifier_restart_from_saved_state_continues_the_model_sequence(suite,
     models_ref, _ = offline_run(rows)
     s.wait_ready(1)
     s.publish(sample_message(k, row, stream_id=3) for k, row in enumerate(rows[:100]))
-    s.probe.spin_until(lambda: len(s.models) == 99, what='first 99 models')
+    s.probe.spin_until(lambda: len(s.models) == 100, what='first 100 models')
     assert s.identifier.stop() == 0, s.identifier.output
     assert state.is_file()
     s.identifier = s.start('identifier_node', ['-p', f'state_file:={state}'])
     # The restored identifier offers its latest model at once (transient local).
-    s.probe.spin_until(lambda: len(s.models) == 100, what='restored latest model')
+    s.probe.spin_until(lambda: len(s.models) == 101, what='restored latest model')
     assert model_codec.decode_model(s.models[-1]).k == 99
     s.probe.wait_subscribers(s.sample_pub, 1)
     s.publish(sample_message(k, row, stream_id=3) for k, row in enumerate(rows[100:], start=100))
-    s.probe.spin_until(lambda: len(s.models) == 200, what='models after the restart')
-    decoded = [model_codec.decode_model(m) for m in s.models[100:]]
+    s.probe.spin_until(lambda: len(s.models) == 201, what='models after the restart')
+    decoded = [model_codec.decode_model(m) for m in s.models[101:]]
     assert [m.k for m in decoded] == list(range(100, 200))
     for model in decoded:
         for name in 'ABCD':
@@ -221,26 +221,26 @@ def test_late_joining_predictor_gets_the_latest_model_at_once(suite):
     rows = engine_like_rows(90, seed=4)
     s.wait_ready(1)
     s.publish(sample_message(k, row) for k, row in enumerate(rows[:50]))
-    s.probe.spin_until(lambda: len(s.models) == 49, what='49 models')
+    s.probe.spin_until(lambda: len(s.models) == 50, what='50 models')
     late = s.probe.collect(Float64MultiArray, 'model_late', MODEL_SUB_QOS)
     s.probe.node.create_subscription(Float64MultiArray, 'model', late.append, MODEL_SUB_QOS)
     # The kept history (model_history_depth) arrives at once, the latest model last.
-    s.probe.spin_until(lambda: len(late) == 49, what='kept models for a late subscription')
-    assert [model_codec.decode_model(m).k for m in late] == list(range(1, 50))
+    s.probe.spin_until(lambda: len(late) == 50, what='kept models for a late subscription')
+    assert [model_codec.decode_model(m).k for m in late] == list(range(50))
     s.predictor = s.start('predictor_node')
 
     def predictor_has_models():
         diag = s.diagnostics_of('predictor')
-        return diag is not None and diag['models'] == '49' and diag['forecasts'] == '49'
-    s.probe.spin_until(predictor_has_models, what='the late predictor holding the 49 models')
+        return diag is not None and diag['models'] == '50' and diag['forecasts'] == '50'
+    s.probe.spin_until(predictor_has_models, what='the late predictor holding the 50 models')
     s.probe.wait_subscribers(s.sample_pub, 2)
     s.probe.wait_matched('forecast_error')
     s.publish(sample_message(k, row) for k, row in enumerate(rows[50:], start=50))
-    # The late predictor also got the kept samples (transient local): it scores k = 1..84.
-    s.probe.spin_until(lambda: len(s.errors) == 90 - 1 - HORIZON, what='forecast errors')
-    assert sorted(int(e.position[0]) for e in s.errors) == list(range(1, 90 - HORIZON))
-    s.probe.spin_until(lambda: len(late) == 89, what='the later models, once each')
-    assert [model_codec.decode_model(m).k for m in late] == list(range(1, 90))
+    # The late predictor also got the kept samples (transient local): it scores k = 0..84.
+    s.probe.spin_until(lambda: len(s.errors) == 90 - HORIZON, what='forecast errors')
+    assert sorted(int(e.position[0]) for e in s.errors) == list(range(90 - HORIZON))
+    s.probe.spin_until(lambda: len(late) == 90, what='the later models, once each')
+    assert [model_codec.decode_model(m).k for m in late] == list(range(90))
 
 
 @pytest.mark.parametrize('module, args, name', [

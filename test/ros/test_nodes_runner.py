@@ -48,13 +48,13 @@ def test_runner_runs_a_short_scenario_and_records_it(tmp_path):
                              str(bag_path))
     assert finish(proc, 150) == 0, log.read_text()
     out = log.read_text()
-    assert 'samples 151, models 150' in out
-    assert 'k+5 forecast error' in out and '145 forecasts' in out
+    assert 'samples 151, models 151' in out
+    assert 'k+5 forecast error' in out and '146 forecasts' in out
     assert 'node exit statuses: engine_simulator 0, identifier 0, predictor 0, recorder 0' in out
     counts = bag_counts(bag_path)
-    assert counts['/sample'] == 151 and counts['/model'] == 150
-    assert counts['/forecast_error'] == 145
-    assert sum(1 for _ in bag.read_messages(bag_path, ['/forecast'])) == 150
+    assert counts['/sample'] == 151 and counts['/model'] == 151
+    assert counts['/forecast_error'] == 146
+    assert sum(1 for _ in bag.read_messages(bag_path, ['/forecast'])) == 151
 
 
 def test_sigint_stops_every_node_cleanly_and_leaves_a_complete_bag(tmp_path):

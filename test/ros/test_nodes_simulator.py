@@ -28,9 +28,10 @@ def test_full_pipeline_every_sample_a_model_every_model_a_forecast(tmp_path):
         s.wait_ready(1)   # the probe's own sample publisher is matched by both nodes too
         sim = simulator(s, 4.0, 3)
         s.probe.spin_until(lambda: len(samples) == 201, what='201 samples', timeout=60)
-        s.probe.spin_until(lambda: len(s.models) == 200, what='a model for every sample')
-        s.probe.spin_until(lambda: len(s.forecasts) == 200, what='a forecast for every model')
-        s.probe.spin_until(lambda: len(s.errors) == 200 - HORIZON, what='forecast errors')
+        # product mode: the persistence prior gives a model from the first sample on
+        s.probe.spin_until(lambda: len(s.models) == 201, what='a model for every sample')
+        s.probe.spin_until(lambda: len(s.forecasts) == 201, what='a forecast for every model')
+        s.probe.spin_until(lambda: len(s.errors) == 201 - HORIZON, what='forecast errors')
         assert sim.stop() == 0, sim.output
         assert 'done: 201 samples published' in sim.output
     finally:
@@ -56,12 +57,14 @@ def test_full_pipeline_every_sample_a_model_every_model_a_forecast(tmp_path):
             _, errs = predictor.add_model(out.model)
             offline_errors.update({e.k: e.error_pct for e in errs})
     live_models = {m.k: m for m in map(model_codec.decode_model, s.models)}
-    assert sorted(live_models) == list(range(1, 201)) == sorted(offline_models)
+    assert sorted(live_models) == list(range(201)) == sorted(offline_models)
     for k, model in live_models.items():
         np.testing.assert_array_equal(model.A, offline_models[k].A)
         np.testing.assert_array_equal(model.D, offline_models[k].D)
+        np.testing.assert_array_equal(model.g, offline_models[k].g)
+        assert model.health.reasons == offline_models[k].health.reasons
     live_errors = {int(e.position[0]): np.asarray(e.position[2:]) for e in s.errors}
-    assert sorted(live_errors) == list(range(1, 201 - HORIZON))
+    assert sorted(live_errors) == list(range(201 - HORIZON))
     for k, error in live_errors.items():
         np.testing.assert_allclose(error, offline_errors[k], rtol=0, atol=1e-12)
     assert all(len(f.points) == HORIZON for f in s.forecasts)
@@ -72,25 +75,25 @@ def test_restarted_simulator_is_picked_up_again(tmp_path):
     try:
         s.wait_ready(1)
         first = simulator(s, 2.0, 2)
-        s.probe.spin_until(lambda: len(s.models) == 100, what='models of the first run',
+        s.probe.spin_until(lambda: len(s.models) == 101, what='models of the first run',
                            timeout=60)
         assert first.stop() == 0, first.output
         simulator(s, 2.0, 2)
-        # Trained weights exist now, so the restarted stream has a model from its k = 0 on.
-        s.probe.spin_until(lambda: len(s.models) == 201, what='models of the second run',
+        # Every stream has a model from its k = 0 on.
+        s.probe.spin_until(lambda: len(s.models) == 202, what='models of the second run',
                            timeout=60)
-        s.probe.spin_until(lambda: len(s.errors) == (100 - HORIZON) + (101 - HORIZON),
+        s.probe.spin_until(lambda: len(s.errors) == 2 * (101 - HORIZON),
                            what='forecast errors of both runs')
 
         def counted():
             diag = s.diagnostics_of('identifier')
-            return diag is not None and diag['streams'] == '1' and diag['models'] == '201'
+            return diag is not None and diag['streams'] == '1' and diag['models'] == '202'
         s.probe.spin_until(counted, what='identifier diagnostics after the restart')
         assert 'new sample stream' in s.identifier.output
     finally:
         s.close()
     ks = [model_codec.decode_model(m).k for m in s.models]
-    assert ks == list(range(1, 101)) + list(range(101))
+    assert ks == list(range(101)) + list(range(101))
 
 
 def test_simulator_parameter_validation_names_the_parameter():
