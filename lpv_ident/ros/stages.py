@@ -144,6 +144,13 @@ class IdentifierStage:
                   'rejected_total': sum(self.rejected.values()),
                   'last_k': self.guard.last_k}
         values.update({f'rejected.{reason}': n for reason, n in sorted(self.rejected.items())})
+        values['gated'] = core.n_gated
+        model = core.model
+        if model is not None and model.health is not None:
+            values['model.valid'] = model.health.valid
+            values['model.reasons'] = ','.join(model.health.reasons)
+            values.update({f'model.error_pct.{name}': f'{value:.4g}' for name, value in
+                           zip(model.y_names, model.health.error_pct)})
         values.update({f'P.{key}': value for key, value in core.covariance_health().items()})
         values['last_errors'] = ' | '.join(self.last_errors)
         return {key: str(value) for key, value in values.items()}

@@ -180,6 +180,11 @@ def test_malformed_samples_are_rejected_counted_and_leave_the_state_alone(suite)
     assert diag['models'] == str(len(models_ref))
     assert diag['P.positive_definite'] == 'True'
     assert 'stamp_order' in diag['last_errors']
+    # the health of the latest model, as published with it
+    latest = model_codec.decode_model(s.models[-1])
+    assert diag['model.valid'] == str(latest.health.valid)
+    assert diag['model.reasons'] == ','.join(latest.health.reasons)
+    assert diag['gated'] == '0'
 
 
 def test_identifier_restart_from_saved_state_continues_the_model_sequence(suite, tmp_path):

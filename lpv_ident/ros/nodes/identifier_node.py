@@ -147,6 +147,9 @@ class IdentifierNode(Node):
             message = f'{rejected - self._rejected_seen} sample(s) rejected since last report'
         elif self.stage.n_models == 0:
             message = 'waiting for samples'
+        elif values.get('model.valid') == 'False':
+            level = DiagnosticStatus.WARN
+            message = f'model not to be trusted: {values["model.reasons"]}'
         self._rejected_seen = rejected
         self.diag_pub.publish(diagnostic_array(self, values, level, message))
 
