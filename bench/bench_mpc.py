@@ -2,7 +2,9 @@
 Benchmark: LTV-MPC on the published LPV model versus the built-in NP governor.
 
 Scenario: the paper's Figure 3 (0 -> 30 -> 0 m/s over 180 s, 9000 samples at 50 Hz) at 0, 2000
-and 4000 m, noise-free. Governor: the simulator in 'governor' mode. MPC: the simulator in
+and 4000 m, noise-free or (``--noise``) with 0.2 % noise on everything the identifier, the MPC
+and the governor see, the identifier in paper mode (noise-free default) or product mode
+(``--mode product``, the default with ``--noise``). Governor: the simulator in 'governor' mode. MPC: the simulator in
 'external' mode, MLOS-ELM online on every sample (trained first on the identification flight
 of :func:`lpv_ident.mpc.closed_loop.identification_flight` at the same altitude) and
 :class:`lpv_ident.mpc.ltv_mpc.LTVMPC` with the default MPCConfig (N = 20).
@@ -14,12 +16,14 @@ p50/p99 of the warm-started OSQP against the baseline run in the same process on
 a cold-started OSQP (fresh setup per sample, no warm start). Targets: MPC max deviation <= 1/2
 of the governor's, zero violations, warm p99 <= 5 ms.
 
-Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration 0]``.
+Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration 0]
+[--noise] [--mode paper|product]``.
 """
 
 import argparse
 import time
 
+from lpv_ident.identification.config import PRODUCT_RANGES
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.mpc.closed_loop import identification_flight, identifier_config, run_loop
 from lpv_ident.mpc.ltv_mpc import MPCConfig
@@ -35,26 +39,40 @@ def percentiles_ms(times: np.ndarray) -> tuple:
     return tuple(float(np.percentile(solved, q)) * 1e3 for q in (50, 99))
 
 
+def mode_settings(mode: str) -> dict:
+    """Identifier settings of the loop: paper mode as documented, or the shipped product mode."""
+    return {} if mode == 'paper' else {'mode': 'product', 'delta_pct': 0.005,
+                                       'range_min': PRODUCT_RANGES[0],
+                                       'range_max': PRODUCT_RANGES[1]}
+
+
 def main() -> None:
     """Run every altitude and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('--altitudes', type=float, nargs='+', default=[0.0, 2000.0, 4000.0])
     parser.add_argument('--duration', type=float, default=0.0, help='s; 0 = whole scenario')
+    parser.add_argument('--noise', action='store_true', help='0.2 %% noise on every sensor')
+    parser.add_argument('--mode', choices=('paper', 'product'), default=None,
+                        help='identifier mode (default: paper, product with --noise)')
     args = parser.parse_args()
+    mode = args.mode or ('product' if args.noise else 'paper')
     config = MPCConfig()
-    print(f'Figure 3 scenario, MPC N = {config.horizon}, sample {config.sample_period_s:g} s')
+    print(f'Figure 3 scenario, MPC N = {config.horizon}, sample {config.sample_period_s:g} s, '
+          f'{"0.2 % noise on every sensor" if args.noise else "noise-free"}, identifier '
+          f'{mode} mode')
     header = ('altitude_m', 'controller', 'np_max_dev_pct', 'np_rms_dev_pct', 'violations',
               'fuel_kg', 'governor_samples', 'qp_p50_ms', 'qp_p99_ms', 'cold_p50_ms',
               'cold_p99_ms')
     print(' | '.join(header))
     verdicts = []
     for altitude in args.altitudes:
-        governor = run_loop(altitude, 'governor', config, args.duration).figures(config)
-        identifier = MLOSELM(identifier_config())
-        k = identification_flight(identifier, altitude)
+        governor = run_loop(altitude, 'governor', config, args.duration,
+                            noise=args.noise).figures(config)
+        identifier = MLOSELM(identifier_config(**mode_settings(mode)))
+        k = identification_flight(identifier, altitude, noise=args.noise)
         wall = time.perf_counter()
         loop = run_loop(altitude, 'mpc', config, args.duration, identifier, k + 10,
-                        cold_baseline=True)
+                        cold_baseline=True, noise=args.noise)
         wall = time.perf_counter() - wall
         mpc = loop.figures(config)
         warm_ms, cold_ms = percentiles_ms(loop.solve_time_s), percentiles_ms(

@@ -17,6 +17,7 @@ engine_simulator:
     omega_response: fixed_collective   # load vs NP: fixed_collective | constant_thrust
     noise: false                   # measurement noise on the *_meas outputs
     noise_magnitude: 0.002         # bound of the uniform relative noise (0.2 %)
+    governor_noise: false          # the same noise on the governor's own sensors
     seed: 0                        # noise seed
     heat_sink: true                # station 4.1 heat-sink model (TM-100991 Eqs. 48-53)
     fuel_step_ratios: [1.0, 1.1, 1.0]     # fuel_steps: multiples of the trim fuel flow

@@ -73,6 +73,9 @@ class SimulatorConfig:
     ``vehicle_accel_tau_s``: mean delay (s) of the vehicle's acceleration and climb-rate
     response to the profile (:class:`~lpv_ident.engine.scenario.VehicleResponse`); 0 flies the
     profile's piecewise-constant slopes exactly (instantaneous acceleration steps).
+    ``noise`` puts measurement noise of bound ``noise_magnitude`` on the published samples;
+    ``governor_noise`` puts it on the governor's own NP, NG, PS3 and T4.5 sensors too (every
+    frame, a second seeded stream), as on a real engine.
     """
 
     sample_period_s: float = 0.02
@@ -89,6 +92,7 @@ class SimulatorConfig:
     omega_response: str = 'fixed_collective'
     noise: bool = False
     noise_magnitude: float = 0.002
+    governor_noise: bool = False
     seed: int = 0
     heat_sink: bool = True
     fuel_step_ratios: Tuple[float, ...] = (1.0, 1.1, 1.0)
@@ -139,7 +143,7 @@ class SimulatorConfig:
         if self.omega_response not in OMEGA_RESPONSES:
             raise InputError(f'omega_response must be one of {OMEGA_RESPONSES}, '
                              f'got {self.omega_response!r}')
-        for name in ('noise', 'heat_sink'):
+        for name in ('noise', 'heat_sink', 'governor_noise'):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f'{name} must be true or false, got {getattr(self, name)!r}')
         if len(self.fuel_step_ratios) != len(self.fuel_step_times_s) or not self.fuel_step_ratios:
@@ -242,6 +246,9 @@ class EngineSimulator:
                                    'governor' if cfg.mode == 'governor' else 'open_loop')
         self.noise = MeasurementNoise(cfg.noise_magnitude, cfg.seed, len(SIGNALS)) if (
             cfg.noise) else None
+        # The governor's own sensors (NP, NG, PS3, T4.5), noisy per frame, on a second stream.
+        self.governor_noise = MeasurementNoise(cfg.noise_magnitude, (cfg.seed + 1) % 2 ** 63, 4) if (
+            cfg.governor_noise) else None
         self.frames = int(round(cfg.sample_period_s / cfg.internal_dt_s))
         self.dt_s = cfg.sample_period_s / self.frames
         self.events: List[Event] = []
@@ -410,7 +417,10 @@ class EngineSimulator:
                 t2, p2, pamb = st.t2_k, st.p2_kpa, st.ambient.p_amb_kpa
             np_pct = x[1] * np_scale
             load = rotor.shaft_power_kw(np_pct)
-            wf = gov.step(dt, np_pct, x[0] * ng_scale, ps3_kpa, t2, t45_k, rotor.demand_kw,
+            sensed = (np_pct, x[0] * ng_scale, ps3_kpa, t45_k)
+            if self.governor_noise is not None:
+                sensed = self.governor_noise.apply(sensed)
+            wf = gov.step(dt, sensed[0], sensed[1], sensed[2], t2, sensed[3], rotor.demand_kw,
                           st.theta2, st.delta2)
             # the next frame's k_n and this sample's outputs y = g(x, wf)
             k1, pt = derivatives(x, wf, t2, p2, pamb, load, inertia)
@@ -429,7 +439,10 @@ class EngineSimulator:
         for frame in range(self.frames):
             out = self.outputs
             load = rotor.shaft_power_kw(out.np_pct)
-            wf = gov.step(self.dt_s, out.np_pct, out.ng_pct, out.ps3_kpa, st.t2_k, out.t45_k,
+            sensed = (out.np_pct, out.ng_pct, out.ps3_kpa, out.t45_k)
+            if self.governor_noise is not None:
+                sensed = self.governor_noise.apply(sensed)
+            wf = gov.step(self.dt_s, sensed[0], sensed[1], sensed[2], st.t2_k, sensed[3],
                           rotor.demand_kw, st.theta2, st.delta2)
             self.outputs = engine.step(self.dt_s, wf, st.t2_k, st.p2_kpa, st.ambient.p_amb_kpa,
                                        load, self._inertia)

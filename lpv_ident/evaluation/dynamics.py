@@ -15,9 +15,9 @@ true NG mode and the lag; ``heat_sink=False`` gives the two-state plant of the p
 """
 
 from functools import lru_cache
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
-from lpv_ident.engine.linearize import linearize_plant
+from lpv_ident.engine.linearize import LinearModel, linearize_plant
 from lpv_ident.engine.scenario import Scenario
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
 from lpv_ident.identification.lpv_model import LPVModel
@@ -40,13 +40,20 @@ def _ng_mode(eigenvalues: np.ndarray, vectors: np.ndarray, ng_row: np.ndarray,
 
 
 @lru_cache(maxsize=256)
-def plant_truth(altitude_m: float, speed_mps: float, heat_sink: bool = True) -> Dynamics:
-    """Return the true dynamics at the level-flight trim (altitude, speed), governor open."""
+def plant_linearization(altitude_m: float, speed_mps: float,
+                        heat_sink: bool = True) -> LinearModel:
+    """Return the linearization at the level-flight trim (altitude, speed), governor open."""
     scenario = Scenario([0.0, 10.0], [speed_mps, speed_mps], [altitude_m, altitude_m])
     sim = EngineSimulator(SimulatorConfig(altitude_m=altitude_m, heat_sink=heat_sink), scenario)
     state = sim.state
-    model = linearize_plant(sim.engine, sim.rotor, state.t2_k, state.p2_kpa,
-                            state.ambient.p_amb_kpa, sim.wf_kgps)
+    return linearize_plant(sim.engine, sim.rotor, state.t2_k, state.p2_kpa,
+                           state.ambient.p_amb_kpa, sim.wf_kgps)
+
+
+@lru_cache(maxsize=256)
+def plant_truth(altitude_m: float, speed_mps: float, heat_sink: bool = True) -> Dynamics:
+    """Return the true dynamics at the level-flight trim (altitude, speed), governor open."""
+    model = plant_linearization(altitude_m, speed_mps, heat_sink)
     values, vectors = np.linalg.eig(model.A)
     ng = _ng_mode(values, vectors, model.C[0], model.C[1])
     others = [i for i in range(values.size) if i != ng]
@@ -77,3 +84,33 @@ def identified(model: LPVModel, sample_period_s: float) -> Dynamics:
 def relative_error_pct(value: float, truth: float) -> float:
     """Return (value - truth)/|truth| in percent (NaN for a non-finite value)."""
     return (value - truth) / abs(truth) * 100.0 if np.isfinite(value) else float('nan')
+
+
+def noise_floor_pct(x_true: np.ndarray, x_meas: np.ndarray, y_true: np.ndarray,
+                    speed_mps: np.ndarray, altitude_m: float, horizon: int,
+                    sample_period_s: float, heat_sink: bool = True,
+                    trims_mps: Sequence[float] = (0.0, 10.0, 20.0, 30.0)) -> np.ndarray:
+    """
+    Return |k+p error| (%) of a perfect model forecasting from the noisy measured state.
+
+    The error a model with the plant's true sensitivities makes when its forecast starts from
+    x_meas(k) instead of x_true(k): the start error of NG and NP (the heat-sink lag is not
+    measured, so not perturbed) propagated over ``horizon`` steps through the linearization at
+    the nearest trim speed: e(k+p) = C expm(A p T) dx(k), relative to y_true(k+p). Rows are
+    the instants k+p (the first ``horizon`` rows are NaN). No model can do better under the
+    Table 1 protocol unless it under-reacts to its start state.
+    """
+    from scipy.linalg import expm
+    n = x_true.shape[0]
+    out = np.full((n, y_true.shape[1]), np.nan)
+    trims = np.asarray(trims_mps)
+    nearest = trims[np.argmin(np.abs(speed_mps[:, None] - trims[None, :]), axis=1)]
+    for speed in np.unique(nearest):
+        model = plant_linearization(float(altitude_m), float(speed), heat_sink)
+        scale = np.array([model.x0[0] / model.y0[0], model.x0[1] / model.y0[1]])  # rpm per %
+        propagate = model.C @ expm(model.A * horizon * sample_period_s)
+        rows = np.flatnonzero(nearest[:n - horizon] == speed)
+        start = np.zeros((rows.size, model.A.shape[0]))
+        start[:, :2] = (x_meas[rows] - x_true[rows]) * scale
+        out[rows + horizon] = np.abs(start @ propagate.T / y_true[rows + horizon]) * 100.0
+    return out

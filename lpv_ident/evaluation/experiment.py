@@ -32,7 +32,8 @@ from lpv_ident.engine.t700 import T700Engine, T700Params
 from lpv_ident.engine.trim import trim_engine
 from lpv_ident.evaluation.baselines.eme import EMEData, EMEModel, fit_eme
 from lpv_ident.evaluation.baselines.rls import RLSConfig, RLSIdentifier
-from lpv_ident.evaluation.dynamics import identified, plant_truth, relative_error_pct
+from lpv_ident.evaluation.dynamics import (identified, noise_floor_pct, plant_truth,
+                                           relative_error_pct)
 from lpv_ident.evaluation.metrics import error_stats, ErrorStats
 from lpv_ident.identification.config import IdentifierConfig, PAPER_RANGES
 from lpv_ident.identification.mlos_elm import MLOSELM
@@ -138,6 +139,7 @@ class CaseResult:
     events: Tuple[str, ...] = ()
     measured_stats: Dict[str, ErrorStats] = field(default_factory=dict)
     dynamics: List[dict] = field(default_factory=list)
+    floor: Optional[ErrorStats] = None   # a perfect model from the noisy start (noisy cases)
 
 
 def _empty(n: int, width: int = 4) -> np.ndarray:
@@ -492,10 +494,22 @@ def evaluate_case(altitude_m: float, noisy: bool, settings: EvaluationSettings,
     stats, one_step, mask, one_mask, measured = summarize_all(data, runs, settings.warmup_s)
     dynamics = [row for name in (PAPER, PRODUCT) if name in runs
                 for row in dynamics_rows(data, runs[name], settings.heat_sink)]
+    floor = None
+    if noisy:
+        errors = noise_floor_pct(data.x_true, data.x_meas, data.y_full_true, data.speed_mps,
+                                 altitude_m, horizon, float(np.median(np.diff(data.t_s))),
+                                 settings.heat_sink)
+        floor = _floor_stats(errors[mask])
     return CaseResult(float(altitude_m), bool(noisy), horizon, settings.warmup_s, data.t_s,
                       data.y_full_true, runs,
                       stats, one_step, mask, one_mask, time.perf_counter() - start, data.events,
-                      measured, dynamics)
+                      measured, dynamics, floor)
+
+
+def _floor_stats(errors_pct: np.ndarray) -> ErrorStats:
+    """Table 1 statistics of already relative, absolute errors (%)."""
+    return ErrorStats(Y_NAMES, errors_pct.mean(axis=0), errors_pct.max(axis=0),
+                      errors_pct.std(axis=0), int(errors_pct.shape[0]))
 
 
 def _evaluate_job(job) -> CaseResult:

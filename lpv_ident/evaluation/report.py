@@ -257,6 +257,15 @@ def _dynamics_check(rows: List[dict], noisy: bool, label: str) -> List[dict]:
     return checks
 
 
+def _floor_worst(cases: Sequence[CaseResult], error_type: str) -> str:
+    """Text of the worst noise floor over ``cases`` ('' when none was computed)."""
+    floors = [r.floor for r in cases if r.floor is not None]
+    if not floors:
+        return ''
+    worst = {n: max(f.get(error_type)[n] for f in floors) for n in Y_NAMES}
+    return f' (noise floor of a perfect model: {_fmt(worst, 3)} %)'
+
+
 def product_targets(results: Sequence[CaseResult], extras: dict) -> List[dict]:
     """Check issue 14's targets for the product mode; each entry: target, measured, passed."""
     cases = [r for r in _cases_sorted(results) if PRODUCT in r.stats]
@@ -269,16 +278,18 @@ def product_targets(results: Sequence[CaseResult], extras: dict) -> List[dict]:
                             + [s.stats.get('maximum')[n] for s in sweep]) for n in Y_NAMES}
         scope = f'Table 1 noise and {len({s.seed for s in sweep})} more noise realizations' if (
             sweep) else 'the Table 1 noise realization'
+        floor = _floor_worst(noisy, 'maximum')
         checks.append({'target': f'with noise, k+5 maximum <= {PRODUCT_NOISY_MAX_PCT} % for every '
                                  f'output and altitude ({scope})',
-                       'measured': 'worst ' + _fmt(worst_max, 3) + ' %',
+                       'measured': 'worst ' + _fmt(worst_max, 3) + ' %' + floor,
                        'passed': all(v <= PRODUCT_NOISY_MAX_PCT for v in worst_max.values())})
         limit = _paper_average(True, max)
         worst_avg = {n: max([r.stats[PRODUCT].get('average')[n] for r in noisy]
                             + [s.stats.get('average')[n] for s in sweep]) for n in Y_NAMES}
         checks.append({'target': "with noise, k+5 averages <= the paper's noisy averages ("
                                  + _fmt(limit) + ' %)',
-                       'measured': 'worst ' + _fmt(worst_avg) + ' %',
+                       'measured': 'worst ' + _fmt(worst_avg) + ' %'
+                                   + _floor_worst(noisy, 'average'),
                        'passed': all(worst_avg[n] <= limit[n] for n in Y_NAMES)})
     if clean:
         limit = _paper_average(False, min)
@@ -351,6 +362,20 @@ def targets_markdown(results: Sequence[CaseResult], extras: Optional[dict] = Non
             mark = 'PASS' if check['passed'] else 'MISS'
             lines.append(f'- **{mark}** {check["target"]}: {check["measured"]}')
         lines.append('')
+    return '\n'.join(lines) + '\n'
+
+
+def floor_table(results: Sequence[CaseResult]) -> str:
+    """Markdown table of the noise floor beside the product mode's noisy figures."""
+    lines = ['| Altitude | floor average ng / np / P3 / T44 (%) | floor maximum | product average '
+             '| product maximum |', '|---|---|---|---|---|']
+    for result in _cases_sorted(results):
+        if result.floor is None or PRODUCT not in result.stats:
+            continue
+        ours = result.stats[PRODUCT]
+        cells = [' / '.join(f'{v:.4f}' for v in values) for values in (
+            result.floor.average, result.floor.maximum, ours.average, ours.maximum)]
+        lines.append(f'| {result.altitude_m:g} m | ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines) + '\n'
 
 
@@ -577,6 +602,8 @@ def write_report(results: Sequence[CaseResult], out_dir: Path,
             one_step_table(results),
             f'## k+{horizon} prediction against the noisy measurement (secondary metric)', '',
             measured_table(results),
+            '## Noise floor: a perfect model forecasting from the noisy measured state', '',
+            floor_table(results),
             "## Identified dynamics vs the simulator's linearization", '',
             dynamics_table([row for r in _cases_sorted(results) for row in r.dynamics]
                            + list(extras.get('two_state') or [])),

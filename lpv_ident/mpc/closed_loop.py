@@ -45,16 +45,18 @@ def identifier_config(path: Optional[str] = None, **changes) -> IdentifierConfig
 
 
 def identification_flight(identifier: MLOSELM, altitude_m: float, seed: int = 0,
-                          dither: float = 0.05, k0: int = 0) -> int:
+                          dither: float = 0.05, k0: int = 0, noise: bool = False) -> int:
     """
     Train ``identifier`` on a PI-controlled flight with a fuel dither; return the next k.
 
     PI on np (fuel per % np error and per %-s) plus a +-``dither`` (fraction of the trim fuel)
-    pseudo-random binary sequence held 10 samples.
+    pseudo-random binary sequence held 10 samples. With ``noise`` the identifier and the PI
+    loop see the 0.2 % noisy measurements.
     """
     altitude_m = as_scalar('altitude_m', altitude_m, 0.0, 11000.0)
     scenario = Scenario(FLIGHT_TIME_S, FLIGHT_SPEED_MPS, [altitude_m] * len(FLIGHT_TIME_S))
-    sim = EngineSimulator(SimulatorConfig(altitude_m=altitude_m, mode='external'), scenario)
+    sim = EngineSimulator(SimulatorConfig(altitude_m=altitude_m, mode='external',
+                                          noise=bool(noise), seed=int(seed)), scenario)
     rng = np.random.default_rng(seed)
     sample = sim.current
     wf_trim = sample.wf_kgps
@@ -63,10 +65,11 @@ def identification_flight(identifier: MLOSELM, altitude_m: float, seed: int = 0,
     n = int(round((FLIGHT_TIME_S[-1] - FLIGHT_TIME_S[0]) / sim.config.sample_period_s))
     offset = 0.0
     for i in range(n):
-        identifier.step(k, [sample.ng_pct, sample.np_pct], [sample.wf_kgps],
-                        [sample.p3_kpa, sample.t44_k], t_s=sample.t_s)
+        m = sample.measured
+        identifier.step(k, [m.ng_pct, m.np_pct], [m.wf_kgps], [m.p3_kpa, m.t44_k],
+                        t_s=sample.t_s)
         k += 1
-        error = 100.0 - sample.np_pct
+        error = 100.0 - m.np_pct
         integral += error * sim.config.sample_period_s
         if i % 10 == 0:
             offset = rng.choice((-1.0, 1.0)) * dither * wf_trim
@@ -113,7 +116,8 @@ class LoopResult:
 def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
              mpc_config: MPCConfig = MPCConfig(), duration_s: float = 0.0,
              identifier: Optional[MLOSELM] = None, k0: int = 0, scenario: str = 'figure3',
-             corrupt=None, cold_baseline: bool = False) -> LoopResult:
+             corrupt=None, cold_baseline: bool = False, noise: bool = False,
+             seed: int = 0) -> LoopResult:
     """
     Fly ``scenario`` at ``altitude_m`` under the governor or the MPC; return the traces.
 
@@ -121,10 +125,13 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
     ``identifier`` (continued online from sample index ``k0``). ``duration_s`` 0 = whole
     scenario. ``corrupt(i, model)`` may replace the model handed to the controller (tests).
     ``cold_baseline`` runs a second, cold-started controller on the same inputs (its commands
-    unused) and records its solve times: the same QPs solved without warm start.
+    unused) and records its solve times: the same QPs solved without warm start. ``noise``
+    puts 0.2 % measurement noise (seed ``seed``) on everything the identifier, the MPC and the
+    governor see; the traces and figures stay the true values.
     """
     sim_cfg = SimulatorConfig(altitude_m=altitude_m, scenario=scenario,
-                              mode='governor' if controller == 'governor' else 'external')
+                              mode='governor' if controller == 'governor' else 'external',
+                              noise=bool(noise), governor_noise=bool(noise), seed=int(seed))
     sim = EngineSimulator(sim_cfg)
     duration = duration_s or (sim.scenario.end_s - sim.t_s)
     n = int(round(duration / sim_cfg.sample_period_s))
