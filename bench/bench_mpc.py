@@ -4,8 +4,8 @@ Benchmark: LTV-MPC on the published LPV model versus the built-in NP governor.
 Scenario: the paper's Figure 3 (0 -> 30 -> 0 m/s over 180 s, 9000 samples at 50 Hz) at 0, 2000
 and 4000 m, noise-free or (``--noise``) with 0.2 % noise on everything the identifier, the MPC
 and the governor see, the identifier in paper mode (noise-free default) or product mode
-(``--mode product``, the default with ``--noise``). Governor: the simulator in 'governor' mode. MPC: the simulator in
-'external' mode, MLOS-ELM online on every sample (trained first on the identification flight
+(``--mode product``, the default with ``--noise``). Governor: the simulator in 'governor'
+mode. MPC: the simulator in 'external' mode, MLOS-ELM online on every sample (trained first on the identification flight
 of :func:`lpv_ident.mpc.closed_loop.identification_flight` at the same altitude) and
 :class:`lpv_ident.mpc.ltv_mpc.LTVMPC` with the default MPCConfig (N = 20).
 
@@ -40,7 +40,7 @@ def percentiles_ms(times: np.ndarray) -> tuple:
 
 
 def mode_settings(mode: str) -> dict:
-    """Identifier settings of the loop: paper mode as documented, or the shipped product mode."""
+    """Return the identifier settings of the loop: paper mode, or the shipped product mode."""
     return {} if mode == 'paper' else {'mode': 'product', 'delta_pct': 0.005,
                                        'range_min': PRODUCT_RANGES[0],
                                        'range_max': PRODUCT_RANGES[1]}

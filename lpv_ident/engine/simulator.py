@@ -247,8 +247,8 @@ class EngineSimulator:
         self.noise = MeasurementNoise(cfg.noise_magnitude, cfg.seed, len(SIGNALS)) if (
             cfg.noise) else None
         # The governor's own sensors (NP, NG, PS3, T4.5), noisy per frame, on a second stream.
-        self.governor_noise = MeasurementNoise(cfg.noise_magnitude, (cfg.seed + 1) % 2 ** 63, 4) if (
-            cfg.governor_noise) else None
+        self.governor_noise = MeasurementNoise(
+            cfg.noise_magnitude, (cfg.seed + 1) % 2 ** 63, 4) if cfg.governor_noise else None
         self.frames = int(round(cfg.sample_period_s / cfg.internal_dt_s))
         self.dt_s = cfg.sample_period_s / self.frames
         self.events: List[Event] = []

@@ -17,7 +17,7 @@ true NG mode and the lag; ``heat_sink=False`` gives the two-state plant of the p
 from functools import lru_cache
 from typing import NamedTuple, Sequence
 
-from lpv_ident.engine.linearize import LinearModel, linearize_plant
+from lpv_ident.engine.linearize import linearize_plant, LinearModel
 from lpv_ident.engine.scenario import Scenario
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
 from lpv_ident.identification.lpv_model import LPVModel
