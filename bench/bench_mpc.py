@@ -5,8 +5,9 @@ Scenario: the paper's Figure 3 (0 -> 30 -> 0 m/s over 180 s, 9000 samples at 50 
 and 4000 m, noise-free or (``--noise``) with 0.2 % noise on everything the identifier, the MPC
 and the governor see, the identifier in paper mode (noise-free default) or product mode
 (``--mode product``, the default with ``--noise``). Governor: the simulator in 'governor'
-mode. MPC: the simulator in 'external' mode, MLOS-ELM online on every sample (trained first on the identification flight
-of :func:`lpv_ident.mpc.closed_loop.identification_flight` at the same altitude) and
+mode. MPC: the simulator in 'external' mode, MLOS-ELM online on every sample (trained first
+on the identification flight of :func:`lpv_ident.mpc.closed_loop.identification_flight` at
+the same altitude) and
 :class:`lpv_ident.mpc.ltv_mpc.LTVMPC` with the default MPCConfig (N = 20).
 
 Printed per altitude and controller: max and rms |np - 100 %|, limit violations (samples above
