@@ -37,6 +37,8 @@ TARGET_P99_MS = 5.0
 def percentiles_ms(times: np.ndarray) -> tuple:
     """Return (p50, p99) in ms of the non-zero solve times."""
     solved = times[times > 0.0]
+    if solved.size == 0:
+        return (float('nan'), float('nan'))   # no QP was solved (the MPC fell back)
     return tuple(float(np.percentile(solved, q)) * 1e3 for q in (50, 99))
 
 

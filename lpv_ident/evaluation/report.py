@@ -147,9 +147,9 @@ def max_time_table(results: Sequence[CaseResult]) -> str:
 
 
 def info_table(results: Sequence[CaseResult]) -> str:
-    """Markdown table of the identifiers' counters (updates, update fraction, rejected)."""
-    lines = ['| Altitude | Noise | Method | updates | update fraction | rejected samples |',
-             '|---|---|---|---|---|---|']
+    """Markdown table of the identifiers' counters (updates, rejected, gated, invalid models)."""
+    lines = ['| Altitude | Noise | Method | updates | update fraction | rejected samples | '
+             'gated samples | invalid models |', '|---|---|---|---|---|---|---|---|']
     for result in _cases_sorted(results):
         for method, run in result.runs.items():
             if 'n_updates' not in run.info:
@@ -158,7 +158,9 @@ def info_table(results: Sequence[CaseResult]) -> str:
             lines.append(f'| {result.altitude_m:g} m | {"yes" if result.noisy else "no"} | '
                          f'{method} | {run.info["n_updates"]:.0f} | '
                          f'{"" if fraction is None else f"{fraction:.3f}"} | '
-                         f'{run.info.get("n_rejected", 0.0):.0f} |')
+                         f'{run.info.get("n_rejected", 0.0):.0f} | '
+                         f'{run.info.get("n_gated", 0.0):.0f} | '
+                         f'{run.info.get("invalid_fraction", 0.0):.3f} |')
     return '\n'.join(lines) + '\n'
 
 
