@@ -172,7 +172,15 @@ class MLOSELM:
                                n_out * self.nu]
         if self._product:
             sizes += [self.nx, n_out, n_out]   # f, g, running a-priori error
-        self._offsets = np.cumsum([header] + sizes).tolist()
+        self._offsets = ofs = np.cumsum([header] + sizes).tolist()
+        # slices of A, B, C, D (and f, g, running error in product mode) in a kernel's output
+        self._slices = tuple(slice(ofs[i], ofs[i + 1]) for i in range(3, 7)) + (
+            tuple(slice(ofs[i], ofs[i + 1]) for i in range(7, 10)) if self._product
+            else (None, None, None))
+        self._shapes = ((self.nx, self.nx), (self.nx, self.nu), (n_out, self.nx),
+                        (n_out, self.nu))
+        self._alpha_scale = (float(self._half_span[self.alpha_index]),
+                             float(self._center[self.alpha_index]))
 
     # ---------------------------------------------------------------------------- weights
     @property
@@ -367,30 +375,24 @@ class MLOSELM:
 
     def _model_from(self, out: np.ndarray, k: int) -> LPVModel:
         """Wrap the matrices written by a sample step into an :class:`LPVModel`."""
-        ofs, nx, nu, n_out = self._offsets, self.nx, self.nu, self.nx + self.ny
+        a, b, c, d, f, g, error = self._slices
         cfg = self.config
         alpha_norm = float(out[3])
-        return LPVModel(k=k, t_s=self.last_t_s,
-                        alpha=alpha_norm * self._half_span[self.alpha_index]
-                        + self._center[self.alpha_index], alpha_norm=alpha_norm,
-                        A=out[ofs[3]:ofs[4]].reshape(nx, nx),
-                        B=out[ofs[4]:ofs[5]].reshape(nx, nu),
-                        C=out[ofs[5]:ofs[6]].reshape(n_out, nx),
-                        D=out[ofs[6]:ofs[7]].reshape(n_out, nu), state_names=cfg.state_names,
-                        input_names=cfg.input_names, output_names=cfg.output_names,
-                        normalizer=self.normalizer, scheduling_name=cfg.scheduling_name,
-                        **(self._product_extras(out) if self._product else {}))
-
-    def _product_extras(self, out: np.ndarray) -> dict:
-        """Offsets f, g and the health of a product-mode kernel output."""
-        ofs = self._offsets
-        bits = int(out[5])
-        reasons = _REASONS.get(bits)
-        if reasons is None:
-            reasons = _REASONS[bits] = tuple(name for bit, name in product.HEALTH_REASONS
-                                             if bits & bit)
-        health = ModelHealth(not reasons, reasons, out[ofs[9]:ofs[10]], float(out[6]))
-        return {'f': out[ofs[7]:ofs[8]], 'g': out[ofs[8]:ofs[9]], 'health': health}
+        shapes = self._shapes
+        health = None
+        if self._product:
+            bits = int(out[5])
+            reasons = _REASONS.get(bits)
+            if reasons is None:
+                reasons = _REASONS[bits] = tuple(name for bit, name in product.HEALTH_REASONS
+                                                 if bits & bit)
+            health = ModelHealth(not reasons, reasons, out[error], float(out[6]))
+            f, g = out[f], out[g]
+        return LPVModel(k, self.last_t_s, alpha_norm * self._alpha_scale[0] + self._alpha_scale[1],
+                        alpha_norm, out[a].reshape(shapes[0]), out[b].reshape(shapes[1]),
+                        out[c].reshape(shapes[2]), out[d].reshape(shapes[3]), cfg.state_names,
+                        cfg.input_names, cfg.output_names, self.normalizer,
+                        cfg.scheduling_name, f, g, health)
 
     # ---------------------------------------------------------------------------- reference
     def _sample_step_reference(self, raw: np.ndarray, train: bool):
