@@ -9,3 +9,8 @@ identifier:
     publish_prior_error: true   # prior_error topic: Eq. 15 a-priori error per sample
     sample_durability: transient_local   # 'volatile' for sample publishers offering only that
     diagnostics_period_s: 1.0
+    # Sample order (docs/ros_interface.md): the largest step one sample may take, and how many
+    # consistent samples after a larger step (or of another stream_id) move the lock onto them.
+    max_index_jump: 1000
+    max_stamp_jump_s: 10.0
+    resync_samples: 5

@@ -6,3 +6,7 @@ predictor:
     window: 2000                # samples kept to pair models, samples and forecast targets
     sample_durability: transient_local   # 'volatile' for sample publishers offering only that
     diagnostics_period_s: 1.0
+    # Sample order: the same rules and bounds as the identifier's (config/identifier_node.yaml).
+    max_index_jump: 1000
+    max_stamp_jump_s: 10.0
+    resync_samples: 5

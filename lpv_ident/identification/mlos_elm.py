@@ -20,18 +20,22 @@ reference) and the compiled kernel
 """
 
 from dataclasses import dataclass
-import json
 from pathlib import Path
-from typing import Dict, Optional, Union
+from typing import Dict, Optional, Tuple, Union
 
 from lpv_ident.identification import mlos_elm_kernels as kernels
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.lpv_model import LPVModel
-from lpv_ident.utils.validation import as_array, InputError
+from lpv_ident.utils.state_archive import read_state, StateError, write_state
+from lpv_ident.utils.validation import as_array
 import numpy as np
 
 REJECT_REASONS = ('wrong_size', 'non_finite', 'out_of_range', 'duplicate', 'out_of_order')
-STATE_FORMAT_VERSION = 1
+#: Version of the state file (2: checksummed, written atomically, validated on load).
+STATE_FORMAT_VERSION = 2
+#: Largest max|P - P^T| accepted on load, relative to max(1, max|P|) (Eq. 17 keeps P
+#: symmetric to rounding: about 1e-9 relative after 10^4 samples in paper mode).
+P_SYMMETRY_TOLERANCE = 1e-6
 
 
 @dataclass(slots=True)
@@ -389,40 +393,122 @@ class MLOSELM:
                 'numerical_skips': self.n_numerical_skips, 'rejected': dict(self.rejected)}
 
     # ---------------------------------------------------------------------------- persistence
-    def save(self, path: Union[str, Path]) -> None:
-        """Write the complete state (weights, P, normalization, counters, config) as .npz."""
+    def state_arrays(self) -> Dict[str, np.ndarray]:
+        """
+        Return the arrays that make up the identifier's state, by name (live, not copies).
+
+        :meth:`save` writes exactly these; :meth:`load` checks each against the same array of
+        a fresh identifier of the stored configuration (shape, dtype, finite values) and
+        restores it in place, so an array added here is saved, validated and restored.
+        """
+        return {'W': self.W, 'b': self.b, 'weights': self._weights,
+                'weights_prior': self._weights_prior, 'memory': self._memory}
+
+    def state(self) -> Tuple[dict, Dict[str, np.ndarray]]:
+        """Return ``(meta, arrays)``: the complete state as JSON-able metadata and copies."""
         meta = {'format': STATE_FORMAT_VERSION, 'config': self.config.to_dict(),
                 'counters': self.counters(), 'last_k': self.last_k, 'last_t_s': self.last_t_s,
                 'fitted': self._fitted}
-        with open(Path(path), 'wb') as stream:
-            np.savez(stream, meta=np.array(json.dumps(meta)), W=self.W, b=self.b,
-                     weights=self._weights, weights_prior=self._weights_prior,
-                     memory=self._memory)
+        return meta, {name: arr.copy() for name, arr in self.state_arrays().items()}
+
+    def save(self, path: Union[str, Path]) -> None:
+        """
+        Write the complete state (weights, P, memory, counters, config) to ``path``.
+
+        The file is a checksummed .npz written atomically; the file it replaces is kept as
+        ``<path>.prev`` (:mod:`lpv_ident.utils.state_archive`).
+        """
+        write_state(path, *self.state())
 
     @classmethod
     def load(cls, path: Union[str, Path]) -> 'MLOSELM':
-        """Restore an identifier written by :meth:`save`; it continues bit-identically."""
-        file_path = Path(path)
-        if not file_path.is_file():
-            raise InputError(f'identifier state file not found: {file_path}')
-        with np.load(file_path, allow_pickle=False) as data:
-            meta = json.loads(str(data['meta']))
-            if meta.get('format') != STATE_FORMAT_VERSION:
-                raise InputError(f'{file_path}: unsupported state format {meta.get("format")}')
-            ident = cls(IdentifierConfig.from_dict(meta['config']), W=data['W'], b=data['b'])
-            ident._weights[:] = data['weights']
-            ident._weights_prior[:] = data['weights_prior']
-            ident._memory[:] = data['memory']
-        counters = meta['counters']
-        ident._fitted = meta['fitted']
-        ident.last_k, ident.last_t_s = meta['last_k'], meta['last_t_s']
+        """
+        Restore an identifier written by :meth:`save`; it continues bit-identically.
+
+        Anything but an intact, consistent state raises :class:`StateError` naming the file.
+        """
+        meta, arrays = read_state(path)
+        return cls.from_state(meta, arrays, str(path))
+
+    @classmethod
+    def from_state(cls, meta: dict, arrays: Dict[str, np.ndarray],
+                   source: str = 'state') -> 'MLOSELM':
+        """Validate ``(meta, arrays)`` as :meth:`state` returns them and rebuild the identifier."""
+        def refuse(problem: str) -> StateError:
+            return StateError(f'{source}: {problem}')
+        if meta.get('format') != STATE_FORMAT_VERSION:
+            raise refuse(f'unsupported state format {meta.get("format")!r} (this version '
+                         f'reads format {STATE_FORMAT_VERSION})')
+        try:
+            config = IdentifierConfig.from_dict(dict(meta['config']))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise refuse(f'invalid configuration: {exc}') from exc
+        try:
+            template = cls(config)
+        except (MemoryError, ValueError, OverflowError) as exc:
+            raise refuse(f'configuration asks for an identifier that cannot be built: '
+                         f'{type(exc).__name__}') from exc
+        expected = template.state_arrays()
+        if sorted(arrays) != sorted(expected):
+            raise refuse(f'arrays {sorted(arrays)} differ from the expected {sorted(expected)}')
+        for name, want in expected.items():
+            got = arrays[name]
+            if got.shape != want.shape or got.dtype != want.dtype:
+                raise refuse(f'array {name!r} is {got.dtype}{list(got.shape)}, expected '
+                             f'{want.dtype}{list(want.shape)}')
+            if got.dtype.kind == 'f' and not np.all(np.isfinite(got)):
+                raise refuse(f'array {name!r} holds non-finite values')
+        counters = _checked_counters(meta.get('counters'), template.counters(), refuse)
+        fitted, last_k, last_t_s = meta.get('fitted'), meta.get('last_k'), meta.get('last_t_s')
+        if not isinstance(fitted, bool):
+            raise refuse(f'fitted must be true or false, got {fitted!r}')
+        if last_k is not None and not _is_count(last_k):
+            raise refuse(f'last_k must be a non-negative integer, got {last_k!r}')
+        if fitted and last_k is None:
+            raise refuse('a fitted state must have a last sample index')
+        if last_t_s is not None and (isinstance(last_t_s, bool)
+                                     or not isinstance(last_t_s, (int, float))
+                                     or not np.isfinite(last_t_s)):
+            raise refuse(f'last_t_s must be a finite number, got {last_t_s!r}')
+        ident = cls(config, W=arrays['W'], b=arrays['b'])
+        for name, target in ident.state_arrays().items():
+            target[...] = arrays[name]
+        ident._fitted = fitted
+        if fitted:
+            p_mat = ident.P
+            scale = max(1.0, float(np.max(np.abs(p_mat))))
+            asymmetry = float(np.max(np.abs(p_mat - p_mat.T)))
+            if asymmetry > P_SYMMETRY_TOLERANCE * scale:
+                raise refuse(f'P is not symmetric (max |P - P^T| = {asymmetry:.3g})')
+            min_eig = float(np.linalg.eigvalsh(0.5 * (p_mat + p_mat.T))[0])
+            if not min_eig > 0.0:
+                raise refuse(f'P is not positive definite (smallest eigenvalue {min_eig:.3g})')
+        ident.last_k, ident.last_t_s = last_k, last_t_s
         ident.n_samples, ident.n_trained = counters['samples'], counters['trained']
         ident.n_updates, ident.n_gaps = counters['updates'], counters['gaps']
         ident.n_p_resets = counters['p_resets']
         ident.n_numerical_skips = counters['numerical_skips']
-        ident.rejected = {reason: int(counters['rejected'].get(reason, 0))
-                          for reason in REJECT_REASONS}
+        ident.rejected = dict(counters['rejected'])
         if ident._fitted and ident.last_k is not None:
             ident.model = ident.model_at(ident._raw_prev[ident.alpha_index], ident.last_k,
                                          ident.last_t_s)
         return ident
+
+
+def _is_count(value) -> bool:
+    """Return whether ``value`` is a non-negative integer (and not a bool)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _checked_counters(stored, template: dict, refuse) -> dict:
+    """Check stored counters have the template's keys, each a non-negative integer."""
+    if not isinstance(stored, dict) or sorted(stored) != sorted(template):
+        shown = sorted(stored) if isinstance(stored, dict) else stored
+        raise refuse(f'counters {shown} differ from the expected {sorted(template)}')
+    for key, want in template.items():
+        value = stored[key]
+        if isinstance(want, dict):
+            _checked_counters(value, want, refuse)
+        elif not _is_count(value):
+            raise refuse(f'counter {key!r} must be a non-negative integer, got {value!r}')
+    return stored

@@ -24,8 +24,8 @@ def save_trained_state(path: str, altitude_m: float = 0.0, seed: int = 0) -> int
     identifier = MLOSELM(identifier_config())
     n = identification_flight(identifier, altitude_m, seed)
     stage = IdentifierStage(identifier)
-    stage.guard.stream_id, stage.guard.last_k = 1, identifier.last_k
-    stage.guard.last_stamp_ns = int(round(identifier.last_t_s * 1e9))
+    stage.guard.restore({'locked': True, 'stream_id': 1, 'last_k': identifier.last_k,
+                         'last_stamp_ns': int(round(identifier.last_t_s * 1e9))})
     stage.save(path)
     return n
 

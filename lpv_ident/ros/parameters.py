@@ -7,6 +7,7 @@ A bad value raises :class:`ParameterError` naming the parameter;
 
 from typing import Callable, Optional
 
+from lpv_ident.ros.sequence_guard import GuardSettings
 from lpv_ident.utils.validation import InputError
 from rcl_interfaces.msg import ParameterDescriptor
 
@@ -64,3 +65,26 @@ def declare_sample_durability(node) -> str:
 def use_sim_time(node) -> bool:
     """Return the node's ``use_sim_time`` (declared by rclpy itself)."""
     return bool(node.get_parameter('use_sim_time').value)
+
+
+def declare_guard_settings(node) -> GuardSettings:
+    """
+    Declare the sample sequence guard's bounds; return a :class:`GuardSettings`.
+
+    ``max_index_jump`` (samples) and ``max_stamp_jump_s`` bound the step one sample may take,
+    ``resync_samples`` is how many consistent samples move the guard onto a new sequence
+    (docs/ros_interface.md, "Sample order").
+    """
+    defaults = GuardSettings()
+    index_jump = declare(node, 'max_index_jump', defaults.max_index_jump,
+                         'Largest sample_index step one sample may take (samples)',
+                         lambda v: None if isinstance(v, int) and v >= 1 else 'must be >= 1')
+    stamp_jump = declare(node, 'max_stamp_jump_s', defaults.max_stamp_jump_ns * 1e-9,
+                         'Largest stamp step one sample may take (s)', positive, dynamic=True)
+    resync = declare(node, 'resync_samples', defaults.resync_samples,
+                     'Consistent samples after a jump or of another stream that move the '
+                     'identifier onto them', lambda v: None if isinstance(v, int) and v >= 1
+                     else 'must be >= 1')
+    return GuardSettings(max_index_jump=index_jump,
+                         max_stamp_jump_ns=max(1, int(round(float(stamp_jump) * 1e9))),
+                         resync_samples=resync)

@@ -9,7 +9,8 @@ names) two bookkeeping channels ride along: ``sample_index`` (the sample number 
 This module is pure Python/numpy: it never imports rclpy, so the same decoding runs in the nodes,
 in the offline bag replay and in tests. Bad messages raise :class:`SampleError`, a
 :class:`~lpv_ident.utils.validation.InputError` carrying a short machine-readable ``reason``
-that the identifier counts in its diagnostics.
+that the identifier counts in its diagnostics. The order of samples is checked by
+:mod:`lpv_ident.ros.sequence_guard`.
 """
 
 from dataclasses import dataclass
@@ -127,41 +128,3 @@ def decode_sample(names: Sequence[str], position: Sequence[float], stamp_ns: int
         stream_id = int(stream)
     return DecodedSample(k=int(index), stamp_ns=int(stamp_ns), values=by_name,
                          stream_id=stream_id)
-
-
-class SequenceGuard:
-    """
-    Accept samples in strictly increasing (k, stamp) order within a stream.
-
-    A duplicate or older index, or a stamp that does not increase, is rejected with reason
-    ``duplicate``, ``out_of_order`` or ``stamp_order``. A sample carrying a new ``stream_id``
-    starts a new stream (a restarted source): ``check`` then returns True so that the caller can
-    re-prime its identifier.
-    """
-
-    def __init__(self):
-        self.stream_id: Optional[int] = None
-        self.last_k: Optional[int] = None
-        self.last_stamp_ns: Optional[int] = None
-
-    def check(self, sample: DecodedSample) -> bool:
-        """Raise :class:`SampleError` for a sample out of sequence; True when a stream starts."""
-        new_stream = (sample.stream_id is not None and self.last_k is not None
-                      and sample.stream_id != self.stream_id)
-        if self.last_k is not None and not new_stream:
-            if sample.k == self.last_k:
-                raise SampleError('duplicate', f'sample {sample.k} received twice')
-            if sample.k < self.last_k:
-                raise SampleError('out_of_order',
-                                  f'sample {sample.k} arrived after sample {self.last_k}')
-            if sample.stamp_ns <= self.last_stamp_ns:
-                raise SampleError('stamp_order',
-                                  f'sample {sample.k} stamp {sample.stamp_ns} ns is not after '
-                                  f'{self.last_stamp_ns} ns')
-        return new_stream
-
-    def commit(self, sample: DecodedSample) -> None:
-        """Record ``sample`` as the latest accepted one."""
-        self.stream_id = sample.stream_id
-        self.last_k = sample.k
-        self.last_stamp_ns = sample.stamp_ns

@@ -14,22 +14,31 @@ reproduces the live models bit for bit.
 
 from collections import deque
 from dataclasses import dataclass, replace
-import json
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 from lpv_ident.identification.lpv_model import LPVModel
 from lpv_ident.identification.mlos_elm import MLOSELM, StepResult
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.prediction import Forecast, predict, relative_error_pct
-from lpv_ident.ros.sample_codec import decode_sample, DecodedSample, SampleError, SequenceGuard
+from lpv_ident.ros.sample_codec import decode_sample, DecodedSample, SampleError
+from lpv_ident.ros.sequence_guard import GuardSettings, SequenceGuard
+from lpv_ident.utils.atomic_file import previous_path
+from lpv_ident.utils.state_archive import read_state, StateError, write_state
 from lpv_ident.utils.validation import InputError
 import numpy as np
 
 
 @dataclass(frozen=True)
 class IdentifierOutput:
-    """What the identifier stage made of one sample message."""
+    """
+    What the identifier stage made of one sample message.
+
+    ``held`` marks a sample the sequence guard keeps as a candidate (not yet accepted nor
+    rejected, ``reason`` says why). ``released`` holds the outputs of earlier held samples
+    that this message released (a resynchronized or switched stream), in order, before this
+    one: a node publishes their models first.
+    """
 
     sample: Optional[DecodedSample]
     accepted: bool
@@ -38,30 +47,45 @@ class IdentifierOutput:
     result: Optional[StepResult] = None
     model: Optional[LPVModel] = None
     new_stream: bool = False
+    held: bool = False
+    released: Tuple['IdentifierOutput', ...] = ()
+
+
+@dataclass(frozen=True)
+class RestoredStage:
+    """A stage restored from a state file, which file it came from, and what was refused."""
+
+    stage: 'IdentifierStage'
+    path: Path
+    refused: str = ''
 
 
 class IdentifierStage:
     """
     Validate samples and run MLOS-ELM on them; the models carry the source's sample index.
 
-    A restarted source (a new ``stream_id``; sources without one are never taken for restarted:
-    their older indices are rejected) starts a new stream: the identifier keeps its weights but
-    re-primes (no training pair across the restart). A restored stage remembers the stream.
-    Internally the core sees one increasing index, ``core k = sample k + k_offset``.
+    Every sample passes the :class:`~lpv_ident.ros.sequence_guard.SequenceGuard` (order,
+    bounded jumps, one stream at a time) before the core sees it. A new stream (a restarted
+    source, or a resynchronized one) keeps the weights but re-primes: no training pair across
+    it. Internally the core sees one increasing index, ``core k = sample k + k_offset``. The
+    saved state holds the core and this bookkeeping in one file.
     """
 
-    def __init__(self, identifier: MLOSELM, last_errors: int = 5):
+    def __init__(self, identifier: MLOSELM, last_errors: int = 5,
+                 guard: Optional[GuardSettings] = None):
         self.identifier = identifier
         config = identifier.config
         self.state_names = config.state_names
         self.input_names = config.input_names
         self.output_names = config.output_names
         self.required = config.signal_names
-        self.guard = SequenceGuard()
+        self.guard = SequenceGuard(guard)
         self.k_offset = 0
         self.n_messages = 0
         self.n_models = 0
         self.n_streams = 0
+        self.samples_missing = 0
+        self.largest_gap = 0
         self.rejected: Dict[str, int] = {}
         self.last_errors = deque(maxlen=last_errors)
 
@@ -80,9 +104,12 @@ class IdentifierStage:
             values = norm.center + shift * norm.half_span * (1.0 + np.arange(norm.center.size))
             spare.step(k, values[:nx], values[nx:nx + nu], values[nx + nu:], t_s=0.02 * k)
 
-    def _reject(self, sample, reason: str, detail: str) -> IdentifierOutput:
+    def _count(self, reason: str, detail: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
         self.last_errors.append(f'{reason}: {detail}')
+
+    def _reject(self, sample, reason: str, detail: str) -> IdentifierOutput:
+        self._count(reason, detail)
         return IdentifierOutput(sample=sample, accepted=False, reason=reason, detail=detail)
 
     def process(self, names: Sequence[str], position, stamp_ns: int) -> IdentifierOutput:
@@ -90,9 +117,33 @@ class IdentifierStage:
         self.n_messages += 1
         try:
             sample = decode_sample(names, position, stamp_ns, self.required)
-            new_stream = self.guard.check(sample)
         except SampleError as exc:
             return self._reject(None, exc.reason, str(exc))
+        # A stage restored from a core-only state has no lock: its first sample re-primes.
+        unlocked_restore = not self.guard.locked and self.identifier.last_k is not None
+        admission = self.guard.admit(sample)
+        own = None
+        for refused, reason, detail in admission.rejected:
+            self._count(reason, detail)
+            if refused is sample:
+                own = IdentifierOutput(sample=sample, accepted=False, reason=reason,
+                                       detail=detail)
+        if admission.held:
+            return IdentifierOutput(sample=sample, accepted=False, reason=admission.reason,
+                                    detail=admission.detail, held=True)
+        if not admission.accepted:
+            return own
+        outputs = []
+        new_stream = admission.new_stream or unlocked_restore
+        for candidate in admission.accepted:
+            out = self._identify(candidate, new_stream, admission.switched_stream)
+            new_stream = new_stream and not out.accepted
+            outputs.append(out)
+        return replace(outputs[-1], released=tuple(outputs[:-1]))
+
+    def _identify(self, sample: DecodedSample, new_stream: bool,
+                  switched: bool) -> IdentifierOutput:
+        """Run the core on one admitted sample; commit it to the guard when accepted."""
         core = self.identifier
         offset = self.k_offset
         if new_stream and core.last_k is not None:
@@ -100,12 +151,17 @@ class IdentifierStage:
             offset = core.last_k + 2 - sample.k
         result = core.step(sample.k + offset, sample.vector(self.state_names),
                            sample.vector(self.input_names), sample.vector(self.output_names),
-                           t_s=stamp_ns * 1e-9)
+                           t_s=sample.stamp_ns * 1e-9)
         if not result.accepted:
             return self._reject(sample, result.reason, result.detail)
+        previous_k = self.guard.last_k
+        if not new_stream and previous_k is not None and sample.k > previous_k + 1:
+            gap = sample.k - previous_k - 1
+            self.samples_missing += gap
+            self.largest_gap = max(self.largest_gap, gap)
         self.k_offset = offset
         self.guard.commit(sample)
-        self.n_streams += int(new_stream)
+        self.n_streams += int(new_stream and switched)
         model = None
         if result.model is not None:
             model = replace(result.model, k=sample.k)
@@ -113,36 +169,73 @@ class IdentifierStage:
         return IdentifierOutput(sample=sample, accepted=True, result=result, model=model,
                                 new_stream=new_stream)
 
-    def save(self, path) -> None:
-        """Save the core state to ``path`` and the stream bookkeeping beside it (JSON)."""
-        self.identifier.save(path)
-        side = {'k_offset': self.k_offset, 'stream_id': self.guard.stream_id,
-                'last_k': self.guard.last_k, 'last_stamp_ns': self.guard.last_stamp_ns}
-        Path(str(path) + '.stream.json').write_text(json.dumps(side), encoding='utf-8')
+    def save(self, path: Union[str, Path]) -> None:
+        """
+        Save the core state and the stream bookkeeping to ``path``, one atomic file.
+
+        The state is validated as a load would first: a state that could not be restored (P
+        no longer positive definite, say) raises StateError and the file on disk is kept.
+        """
+        meta, arrays = self.identifier.state()
+        meta['stream'] = dict(self.guard.state(), k_offset=self.k_offset)
+        MLOSELM.from_state(meta, arrays, f'state to save to {path}')
+        write_state(path, meta, arrays)
 
     @classmethod
-    def load(cls, path) -> 'IdentifierStage':
-        """Restore a stage saved with :meth:`save`; it continues the model sequence."""
-        stage = cls(MLOSELM.load(path))
-        side = Path(str(path) + '.stream.json')
-        if side.is_file():
-            data = json.loads(side.read_text(encoding='utf-8'))
-            stage.k_offset = int(data['k_offset'])
-            stage.guard.stream_id = data['stream_id']
-            stage.guard.last_k = data['last_k']
-            stage.guard.last_stamp_ns = data['last_stamp_ns']
+    def load(cls, path: Union[str, Path],
+             guard: Optional[GuardSettings] = None) -> 'IdentifierStage':
+        """Restore a stage saved with :meth:`save`; raise StateError if it is not intact."""
+        meta, arrays = read_state(path)
+        stage = cls(MLOSELM.from_state(meta, arrays, str(path)), guard=guard)
+        stream = meta.get('stream')
+        if stream is not None:   # absent in a state saved by MLOSELM.save alone
+            try:
+                if not isinstance(stream, dict):
+                    raise InputError(f'expected an object, got {stream!r}')
+                offset = stream.get('k_offset')
+                if isinstance(offset, bool) or not isinstance(offset, int):
+                    raise InputError(f'k_offset must be an integer, got {offset!r}')
+                stage.guard.restore(stream)
+            except InputError as exc:
+                raise StateError(f'{path}: invalid stream bookkeeping: {exc}') from exc
+            stage.k_offset = offset
         return stage
 
+    @classmethod
+    def restore(cls, path: Union[str, Path],
+                guard: Optional[GuardSettings] = None) -> RestoredStage:
+        """
+        Load ``path``, or the previous state kept beside it when ``path`` is refused.
+
+        Raises StateError (one line, naming both files) when neither is intact.
+        """
+        path = Path(path)
+        try:
+            return RestoredStage(cls.load(path, guard), path)
+        except StateError as first:
+            fallback = previous_path(path)
+            if not fallback.is_file():
+                raise
+            try:
+                return RestoredStage(cls.load(fallback, guard), fallback, str(first))
+            except StateError as second:
+                raise StateError(f'{first}; the previous state is refused too: {second}'
+                                 ) from second
+
     def diagnostics(self) -> Dict[str, str]:
-        """Key/value health report: counters, rejections by reason, covariance health."""
+        """Key/value health report: counters, rejections by reason, losses, covariance health."""
         core = self.identifier
+        guard = self.guard
         values = {'messages': self.n_messages, 'models': self.n_models,
                   'streams': self.n_streams, 'samples_accepted': core.n_samples,
                   'updates': core.n_updates, 'trained_pairs': core.n_trained,
-                  'gaps': core.n_gaps, 'p_resets': core.n_p_resets,
+                  'gaps': core.n_gaps, 'samples_missing': self.samples_missing,
+                  'largest_gap': self.largest_gap, 'p_resets': core.n_p_resets,
                   'numerical_skips': core.n_numerical_skips,
                   'rejected_total': sum(self.rejected.values()),
-                  'last_k': self.guard.last_k}
+                  'held': guard.n_held, 'resyncs': guard.n_resyncs,
+                  'stream_switches': guard.n_stream_switches, 'last_resync': guard.last_resync,
+                  'stream_id': guard.stream_id, 'last_k': guard.last_k}
         values.update({f'rejected.{reason}': n for reason, n in sorted(self.rejected.items())})
         values.update({f'P.{key}': value for key, value in core.covariance_health().items()})
         values['last_errors'] = ' | '.join(self.last_errors)
@@ -202,27 +295,42 @@ class PredictorStage:
     Forecast k..k+p from each model and its sample; score the forecast when k+p arrives.
 
     Models and samples may arrive in either order: a model waits for its sample and a
-    forecast for its target sample, within a window of ``window`` samples.
+    forecast for its target sample, within a window of ``window`` samples. Samples pass the
+    same :class:`~lpv_ident.ros.sequence_guard.SequenceGuard` rules as in the identifier, so
+    both lock onto the same stream. Every model received ends up forecast, dropped (counted
+    per reason in ``models_dropped``) or still waiting; every forecast scored, unscored
+    (``forecasts_unscored``) or still pending: :meth:`accounting` adds them up.
     """
 
-    def __init__(self, horizon: int = 5, window: int = 2000):
+    def __init__(self, horizon: int = 5, window: int = 2000,
+                 guard: Optional[GuardSettings] = None):
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise InputError(f'horizon must be an integer >= 1, got {horizon!r}')
         self.horizon = horizon
         self.window = max(int(window), horizon + 2)
+        self.guard = SequenceGuard(guard)
         self.samples: Dict[int, DecodedSample] = {}
         self.waiting_models: Dict[int, LPVModel] = {}
         self.pending: Dict[int, Tuple[Forecast, Tuple[str, ...]]] = {}
-        self.stream_id: Optional[int] = None
+        self.forecast_ks: Dict[int, None] = {}
         self.latest_k: Optional[int] = None
         self.n_samples = 0
         self.n_models = 0
         self.n_forecasts = 0
         self.n_errors = 0
         self.n_stream_resets = 0
-        self.n_unusable = 0
+        self.samples_missing = 0
+        self.samples_rejected: Dict[str, int] = {}
+        self.models_dropped: Dict[str, int] = {}
+        self.forecasts_unscored: Dict[str, int] = {}
         self._floor: Optional[int] = None
         self.stats: Optional[ErrorStats] = None
+
+    @property
+    def n_unusable(self) -> int:
+        """Return the models and forecasts whose signals did not match the samples'."""
+        return self.models_dropped.get('unusable', 0) + self.forecasts_unscored.get(
+            'unusable', 0)
 
     def warm_up(self) -> None:
         """
@@ -239,37 +347,87 @@ class PredictorStage:
                                                                        np.ones(4)))
         predict(model, np.zeros(2), self.horizon, u0=np.zeros(1))
 
+    @staticmethod
+    def _add(table: Dict[str, int], reason: str, count: int = 1) -> None:
+        if count:
+            table[reason] = table.get(reason, 0) + count
+
+    def accounting(self) -> Dict[str, int]:
+        """
+        Where every model and forecast went; the two identities hold at every moment.
+
+        models_received = forecasts + models_dropped + models_waiting;
+        forecasts = forecasts_scored + forecasts_unscored + forecasts_pending.
+        """
+        values = {'samples': self.n_samples, 'samples_missing': self.samples_missing,
+                  'samples_rejected': sum(self.samples_rejected.values()),
+                  'models_received': self.n_models, 'forecasts': self.n_forecasts,
+                  'models_dropped': sum(self.models_dropped.values()),
+                  'models_waiting': len(self.waiting_models),
+                  'forecasts_scored': self.n_errors,
+                  'forecasts_unscored': sum(self.forecasts_unscored.values()),
+                  'forecasts_pending': len(self.pending)}
+        for prefix, table in (('samples_rejected', self.samples_rejected),
+                              ('models_dropped', self.models_dropped),
+                              ('forecasts_unscored', self.forecasts_unscored)):
+            values.update({f'{prefix}.{reason}': n for reason, n in sorted(table.items())})
+        return values
+
     def _reset(self) -> None:
+        self._add(self.models_dropped, 'stream_reset', len(self.waiting_models))
+        self._add(self.forecasts_unscored, 'stream_reset', len(self.pending))
         self.samples.clear()
         self.waiting_models.clear()
         self.pending.clear()
+        self.forecast_ks.clear()
         self.latest_k = None
         self._floor = None
         self.n_stream_resets += 1
+
+    def _drop_below(self, k: int) -> None:
+        """Forget what is kept for index ``k``, counting models and forecasts left unused."""
+        self.samples.pop(k, None)
+        self.forecast_ks.pop(k, None)
+        if self.waiting_models.pop(k, None) is not None:
+            self._add(self.models_dropped, 'no_sample')
+        if self.pending.pop(k, None) is not None:
+            self._add(self.forecasts_unscored, 'no_target')
 
     def _prune(self) -> None:
         oldest = self.latest_k - self.window
         if self._floor is None or oldest - self._floor > 4 * self.window:
             # First call or a jump: sweep every key once.
-            for table in (self.samples, self.waiting_models, self.pending):
-                for k in [k for k in table if k < oldest]:
-                    del table[k]
+            keys = set(self.samples) | set(self.waiting_models) | set(self.pending) | set(
+                self.forecast_ks)
+            for k in keys:
+                if k < oldest:
+                    self._drop_below(k)
         else:
             for k in range(self._floor, oldest):
-                self.samples.pop(k, None)
-                self.waiting_models.pop(k, None)
-                self.pending.pop(k, None)
+                self._drop_below(k)
         self._floor = max(oldest, self._floor or oldest)
 
     def add_sample(self, sample: DecodedSample
                    ) -> Tuple[List[ForecastRecord], List[RealizedError]]:
-        """Store a sample; return forecasts it completes and errors it realizes."""
-        restarted = (self.latest_k is not None and
-                     ((sample.stream_id is not None and sample.stream_id != self.stream_id)
-                      or sample.k < self.latest_k - self.window))
-        if restarted:
-            self._reset()
-        self.stream_id = sample.stream_id
+        """Admit a sample (sequence guard); return the forecasts and errors it completes."""
+        admission = self.guard.admit(sample)
+        for _, reason, _ in admission.rejected:
+            self._add(self.samples_rejected, reason)
+        forecasts, errors = [], []
+        for i, admitted in enumerate(admission.accepted):
+            new_stream = admission.new_stream and i == 0
+            if new_stream and self.latest_k is not None:
+                self._reset()
+            previous = self.guard.last_k
+            if not new_stream and previous is not None and admitted.k > previous + 1:
+                self.samples_missing += admitted.k - previous - 1
+            self.guard.commit(admitted)
+            more_forecasts, more_errors = self._store(admitted)
+            forecasts += more_forecasts
+            errors += more_errors
+        return forecasts, errors
+
+    def _store(self, sample: DecodedSample):
         self.n_samples += 1
         self.samples[sample.k] = sample
         if self.latest_k is None or sample.k > self.latest_k:
@@ -289,12 +447,20 @@ class PredictorStage:
                   ) -> Tuple[List[ForecastRecord], List[RealizedError]]:
         """Take the model of sample k; return its forecast (if k is known) and any error."""
         self.n_models += 1
+        if model.k in self.forecast_ks:
+            self._add(self.models_dropped, 'duplicate')
+            return [], []
         sample = self.samples.get(model.k)
         if sample is None:
             if self.latest_k is None or model.k >= self.latest_k - self.window:
+                if self.waiting_models.pop(model.k, None) is not None:
+                    self._add(self.models_dropped, 'duplicate')
                 self.waiting_models[model.k] = model
                 if len(self.waiting_models) > self.window:
                     del self.waiting_models[min(self.waiting_models)]
+                    self._add(self.models_dropped, 'overflow')
+            else:
+                self._add(self.models_dropped, 'too_old')
             return [], []
         return self._forecast(model, sample)
 
@@ -303,11 +469,12 @@ class PredictorStage:
             x0 = sample.vector(model.state_names)
             u0 = sample.vector(model.input_names)
         except KeyError:
-            self.n_unusable += 1
+            self._add(self.models_dropped, 'unusable')
             return [], []
         # Eqs. 19-20 with u held at u(k) over the horizon.
         forecast = predict(model, x0, self.horizon, u0=u0)
         self.pending[model.k] = (forecast, model.y_names)
+        self.forecast_ks[model.k] = None
         self.n_forecasts += 1
         record = ForecastRecord(k=model.k, stamp_ns=sample.stamp_ns,
                                 names=tuple(model.y_names), forecast=forecast)
@@ -323,7 +490,7 @@ class PredictorStage:
         try:
             actual = target.vector(names)
         except KeyError:
-            self.n_unusable += 1
+            self._add(self.forecasts_unscored, 'unusable')
             return []
         error = relative_error_pct(forecast.y[self.horizon], actual)
         if self.stats is None:

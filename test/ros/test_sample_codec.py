@@ -1,4 +1,4 @@
-"""Tests for lpv_ident.ros.sample_codec: named sample values, rejection reasons, sequence guard."""
+"""Tests for lpv_ident.ros.sample_codec: named sample values and rejection reasons."""
 
 import math
 
@@ -70,37 +70,3 @@ def test_stamp_conversions():
     assert sc.stamp_to_ns(*sc.ns_to_stamp(987_654_321_012)) == 987_654_321_012
     with pytest.raises(sc.InputError, match='stamp_ns'):
         sc.ns_to_stamp(-1)
-
-
-def _sample(k, stamp_ns, stream_id=None):
-    return sc.DecodedSample(k=k, stamp_ns=stamp_ns, values={}, stream_id=stream_id)
-
-
-@pytest.mark.parametrize('second, reason', [
-    (_sample(3, 40), 'duplicate'),
-    (_sample(2, 50), 'out_of_order'),
-    (_sample(4, 30), 'stamp_order'),
-    (_sample(4, 40), 'stamp_order'),
-])
-def test_sequence_guard_rejects_out_of_sequence(second, reason):
-    guard = sc.SequenceGuard()
-    first = _sample(3, 40)
-    assert guard.check(first) is False
-    guard.commit(first)
-    with pytest.raises(sc.SampleError) as err:
-        guard.check(second)
-    assert err.value.reason == reason
-    assert (guard.last_k, guard.last_stamp_ns) == (3, 40)
-
-
-def test_sequence_guard_recognises_a_new_stream():
-    guard = sc.SequenceGuard()
-    for k in range(5):
-        sample = _sample(k, 10 * k, stream_id=11)
-        assert guard.check(sample) is False
-        guard.commit(sample)
-    restarted = _sample(0, 0, stream_id=12)
-    assert guard.check(restarted) is True
-    guard.commit(restarted)
-    with pytest.raises(sc.SampleError, match='twice'):
-        guard.check(_sample(0, 0, stream_id=12))

@@ -15,14 +15,16 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
-from lpv_ident.ros.messages import diagnostic_array, float_array, stamp_ns
+from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp, stamp_ns
 from lpv_ident.ros.model_codec import encode_model
 from lpv_ident.ros.node_main import run
-from lpv_ident.ros.parameters import (declare, declare_sample_durability, non_negative,
-                                      ParameterError, positive)
+from lpv_ident.ros.parameters import (declare, declare_guard_settings,
+                                      declare_sample_durability, non_negative, ParameterError,
+                                      positive)
 from lpv_ident.ros.qos import model_pub_qos, sample_sub_qos, STREAM_QOS
 from lpv_ident.ros.sample_codec import SAMPLE_INDEX
 from lpv_ident.ros.stages import IdentifierStage
+from lpv_ident.utils.atomic_file import previous_path
 from lpv_ident.utils.validation import InputError
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -53,19 +55,26 @@ class IdentifierNode(Node):
                          'Period of the diagnostics message (s)', positive, dynamic=True)
         self.publish_prior = declare(self, 'publish_prior_error', True,
                                      'Publish the a-priori error of every training pair')
-        if self.state_file and load_state and Path(self.state_file).is_file():
+        guard = declare_guard_settings(self)
+        state = Path(self.state_file) if self.state_file else None
+        if state is not None and load_state and (
+                state.is_file() or previous_path(state).is_file()):
             try:
-                self.stage = IdentifierStage.load(self.state_file)
-            except (InputError, OSError, KeyError, ValueError) as exc:
+                restored = IdentifierStage.restore(state, guard)
+            except InputError as exc:
                 raise ParameterError(f"parameter 'state_file' = {self.state_file!r}: cannot "
                                      f'restore: {exc}') from exc
+            self.stage = restored.stage
+            if restored.refused:
+                self.get_logger().warn(f'state refused: {restored.refused}; restored the '
+                                       f'previous state {restored.path} instead')
             if self.stage.identifier.config != config:
                 self.get_logger().warn('restored state has its own configuration; the '
                                        'parameters given now are ignored')
-            self.get_logger().info(f'restored {self.state_file} at sample '
-                                   f'{self.stage.identifier.last_k}')
+            self.get_logger().info(f'restored {restored.path} at sample '
+                                   f'{self.stage.guard.last_k}')
         else:
-            self.stage = IdentifierStage(MLOSELM(config))
+            self.stage = IdentifierStage(MLOSELM(config), guard=guard)
         self.stage.warm_up()
         self.model_pub = self.create_publisher(Float64MultiArray, 'model',
                                                model_pub_qos(history_depth))
@@ -75,8 +84,9 @@ class IdentifierNode(Node):
                                                    sample_sub_qos(durability))
         self.diag_timer = self.create_timer(float(period), self.publish_diagnostics)
         self._model_msg, self._layout = Float64MultiArray(), None
-        self._rejected_seen = 0
+        self._seen = {}
         self._since_save = 0
+        self.n_save_failures = 0
         restored = self.stage.identifier.model
         if restored is not None:
             # Offer the restored latest model to late joiners at once (transient local).
@@ -101,12 +111,24 @@ class IdentifierNode(Node):
             raise ParameterError(f'identifier parameters: {exc}') from exc
 
     def on_sample(self, msg: JointState) -> None:
-        """Validate, identify, publish the model of this sample."""
+        """Validate, identify, publish the model of this sample (and of samples it released)."""
         out = self.stage.process(msg.name, msg.position, stamp_ns(msg.header.stamp))
-        if not out.accepted:
+        if out.held:
+            self.get_logger().warn(f'sample held ({out.reason}): {out.detail}',
+                                   throttle_duration_sec=1.0)
+            return
+        if not out.accepted and not out.released:
             self.get_logger().warn(f'sample rejected ({out.reason}): {out.detail}',
                                    throttle_duration_sec=1.0)
             return
+        if out.released:
+            self.get_logger().warn(f'{self.stage.guard.last_resync}: {len(out.released) + 1} '
+                                   'held samples released')
+        for item in (*out.released, out):
+            if item.accepted:
+                self._publish(item)
+
+    def _publish(self, out) -> None:
         if out.new_stream:
             self.get_logger().info(f'new sample stream from k={out.sample.k}')
         if out.model is not None:
@@ -114,14 +136,25 @@ class IdentifierNode(Node):
         result = out.result
         if self.publish_prior and result.error_pct is not None:
             prior = self._prior_msg
-            prior.header.stamp = msg.header.stamp
+            set_stamp(prior.header.stamp, out.sample.stamp_ns)
             prior.position = float_array([float(out.sample.k), *result.error_pct])
             self.prior_pub.publish(prior)
         if self.state_file and self.save_every:
             self._since_save += 1
             if self._since_save >= self.save_every:
                 self._since_save = 0
-                self.stage.save(self.state_file)
+                self.save_state()
+
+    def save_state(self) -> bool:
+        """Save the state atomically; on failure log it and keep the previous file."""
+        try:
+            self.stage.save(self.state_file)
+        except (InputError, OSError) as exc:
+            self.n_save_failures += 1
+            self.get_logger().error(f'state not saved (the previous file is kept): {exc}',
+                                    throttle_duration_sec=5.0)
+            return False
+        return True
 
     def _model_message(self, model) -> Float64MultiArray:
         # One message reused: publish() serializes at once; the layout changes only with the
@@ -135,25 +168,54 @@ class IdentifierNode(Node):
         msg.data = float_array(data)
         return msg
 
+    def _since_last(self, key: str, value: int) -> int:
+        """Return how much the counter ``key`` grew since the previous report."""
+        grown = value - self._seen.get(key, 0)
+        self._seen[key] = value
+        return grown
+
     def publish_diagnostics(self) -> None:
-        """Publish counters, rejections, covariance health and the last errors."""
-        values = self.stage.diagnostics()
-        rejected = sum(self.stage.rejected.values())
+        """Publish counters, rejections, losses, covariance health and the last errors."""
+        stage = self.stage
+        values = stage.diagnostics()
+        values['save_failures'] = str(self.n_save_failures)
+        rejected = self._since_last('rejected', sum(stage.rejected.values()))
+        other = self._since_last('other', stage.rejected.get('other_stream', 0))
+        jumps = self._since_last('jumps', sum(stage.rejected.get(r, 0) for r in (
+            'index_jump', 'stamp_jump', 'stamp_order')))
+        moves = self._since_last('moves', stage.guard.n_resyncs + stage.guard.n_stream_switches)
+        accepted = self._since_last('accepted', stage.identifier.n_samples)
+        missing = self._since_last('missing', stage.samples_missing)
+        failures = self._since_last('failures', self.n_save_failures)
         level, message = DiagnosticStatus.OK, 'identifying'
         if values.get('P.positive_definite') == 'False':
             level, message = DiagnosticStatus.ERROR, 'covariance P lost positive definiteness'
-        elif rejected > self._rejected_seen:
+        elif other:
+            level = DiagnosticStatus.ERROR
+            message = (f'two sources on the sample topic: {other} sample(s) of a stream other '
+                       f'than {stage.guard.stream_id} rejected since last report')
+        elif failures:
+            level, message = DiagnosticStatus.ERROR, f'{failures} state save(s) failed'
+        elif rejected and not accepted:
+            level = DiagnosticStatus.ERROR
+            message = f'no sample accepted since last report, {rejected} rejected'
+        elif jumps or moves or stage.guard.n_held:
             level = DiagnosticStatus.WARN
-            message = f'{rejected - self._rejected_seen} sample(s) rejected since last report'
-        elif self.stage.n_models == 0:
+            message = (f'sequence: {jumps} jump(s) rejected, {stage.guard.n_held} held, '
+                       f'{moves} resynchronization(s) since last report')
+        elif rejected:
+            level = DiagnosticStatus.WARN
+            message = f'{rejected} sample(s) rejected since last report'
+        elif missing:
+            level = DiagnosticStatus.WARN
+            message = f'{missing} sample(s) lost upstream since last report'
+        elif stage.n_models == 0:
             message = 'waiting for samples'
-        self._rejected_seen = rejected
         self.diag_pub.publish(diagnostic_array(self, values, level, message))
 
     def destroy_node(self):
         """Save the state (when configured) before going away."""
-        if self.state_file and self.stage.identifier.n_samples:
-            self.stage.save(self.state_file)
+        if self.state_file and self.stage.identifier.n_samples and self.save_state():
             self.get_logger().info(f'saved state to {self.state_file} at sample '
                                    f'{self.stage.guard.last_k}')
         return super().destroy_node()

@@ -16,7 +16,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp, stamp_ns
 from lpv_ident.ros.model_codec import SerializedModelDecoder
 from lpv_ident.ros.node_main import run
-from lpv_ident.ros.parameters import declare, declare_sample_durability, positive
+from lpv_ident.ros.parameters import (declare, declare_guard_settings,
+                                      declare_sample_durability, positive)
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_QOS
 from lpv_ident.ros.sample_codec import decode_sample, SAMPLE_INDEX, SampleError
 from lpv_ident.ros.stages import PredictorStage
@@ -50,9 +51,11 @@ class PredictorNode(Node):
         durability = declare_sample_durability(self)
         period = declare(self, 'diagnostics_period_s', 1.0,
                          'Period of the diagnostics message (s)', positive, dynamic=True)
-        self.stage = PredictorStage(horizon=horizon, window=window)
+        guard = declare_guard_settings(self)
+        self.stage = PredictorStage(horizon=horizon, window=window, guard=guard)
         self.stage.warm_up()
         self.n_bad_models = 0
+        self._lost_seen = 0
         self.n_bad_samples = 0
         self.last_error = ''
         self.forecast_pub = self.create_publisher(JointTrajectory, 'forecast', STREAM_QOS)
@@ -117,20 +120,27 @@ class PredictorNode(Node):
             self.error_pub.publish(msg)
 
     def publish_diagnostics(self) -> None:
-        """Publish counts and the running forecast error statistics."""
+        """Publish counts, where every model and forecast went, and the error statistics."""
         stage = self.stage
         values = {'samples': stage.n_samples, 'models': stage.n_models,
                   'forecasts': stage.n_forecasts, 'errors_scored': stage.n_errors,
                   'stream_resets': stage.n_stream_resets, 'models_rejected': self.n_bad_models,
                   'samples_rejected': self.n_bad_samples, 'horizon': stage.horizon,
                   'last_error': self.last_error}
+        values.update({f'loss.{key}': n for key, n in stage.accounting().items()})
         if stage.stats is not None:
             for name, mean, worst in zip(stage.stats.names, stage.stats.mean_abs(),
                                          stage.stats.max_abs):
                 values[f'mean_abs_error_pct.{name}'] = f'{mean:.6g}'
                 values[f'max_abs_error_pct.{name}'] = f'{worst:.6g}'
-        level = DiagnosticStatus.WARN if self.n_bad_models else DiagnosticStatus.OK
+        lost = (sum(stage.models_dropped.values()) + sum(stage.forecasts_unscored.values())
+                + stage.samples_missing + sum(stage.samples_rejected.values()))
+        grown, self._lost_seen = lost - self._lost_seen, lost
+        level = DiagnosticStatus.WARN if (self.n_bad_models or grown) else DiagnosticStatus.OK
         message = 'forecasting' if stage.n_forecasts else 'waiting for models and samples'
+        if grown:
+            message = (f'{grown} sample(s), model(s) or forecast(s) lost since last report '
+                       '(loss.* keys)')
         self.diag_pub.publish(diagnostic_array(self, values, level, message))
 
 
