@@ -6,4 +6,5 @@ recorder:
     bag_path: ''                # empty = bags/lpv_ident_<UTC time>; never overwritten
     storage: mcap               # mcap | sqlite3
     discovery_period_s: 0.1     # graph check for publishers of not yet recorded topics
+    flush_period_s: 0.5         # longest a message waits before it is durable (kill -9 safe)
     diagnostics_period_s: 1.0

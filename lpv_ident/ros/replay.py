@@ -10,7 +10,13 @@ live ones; :func:`compare_models` checks that against the bag's model topic.
 Command line (``replay_bag``)::
 
     python -m lpv_ident.ros.replay BAG [--params-file config/identifier.yaml] [--state-file S]
-        [--sample-topic /sample] [--model-topic /model] [--horizon 5]
+        [--node-params-file config/identifier_node.yaml] [--sample-topic /sample]
+        [--model-topic /model] [--horizon 5]
+
+Exit status: 0 when at least one model was compared and every compared model is
+bit-identical (and none is only in the bag); 1 when it compared nothing or found a
+difference (a recorded model that does not decode counts as one); 2 when the bag or the
+state file is damaged or missing (one line says which).
 """
 
 import argparse
@@ -24,7 +30,9 @@ from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import bag
 from lpv_ident.ros.model_codec import decode_model, encode_model
+from lpv_ident.ros.sequence_guard import GuardSettings
 from lpv_ident.ros.stages import ErrorStats, IdentifierStage, PredictorStage
+from lpv_ident.utils.params_file import load_ros_parameters
 from lpv_ident.utils.validation import InputError
 import numpy as np
 
@@ -60,24 +68,31 @@ def replay(path, stage: IdentifierStage, horizon: int = 5,
            sample_topic: Optional[str] = None) -> ReplayResult:
     """Run ``stage`` (and a predictor of ``horizon``) over the samples of the bag at ``path``."""
     topic = sample_topic or find_topic(path, JOINT_STATE, 'sample')
-    predictor = PredictorStage(horizon=horizon)
+    predictor = PredictorStage(horizon=horizon, guard=stage.guard.settings)
     result = ReplayResult(sample_topic=topic)
     stage.warm_up()
     start = time.perf_counter()
     for message in bag.read_messages(path, topics=[topic]):
-        msg = bag.deserialize(message.rawdata, JOINT_STATE)
+        try:
+            msg = bag.deserialize(message.rawdata, JOINT_STATE)
+        except (ValueError, IndexError, TypeError, KeyError, UnicodeDecodeError) as exc:
+            raise bag.BagError(f'bag {path}: a {topic} message does not decode as '
+                               f'{JOINT_STATE} ({type(exc).__name__}: {exc})') from exc
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         out = stage.process(msg.name, msg.position, stamp_ns)
         result.n_samples += 1
-        if not out.accepted:
-            result.n_rejected += 1
+        if not out.accepted and not out.released:
+            result.n_rejected += int(not out.held)
             continue
-        predictor.add_sample(out.sample)
-        if out.model is not None:
-            _, data = encode_model(out.model)
-            result.models[out.model.k] = data
-            # The predictor node sees the decoded message; decoding is exact (see model_codec).
-            predictor.add_model(out.model)
+        for item in (*out.released, out):
+            if not item.accepted:
+                continue
+            predictor.add_sample(item.sample)
+            if item.model is not None:
+                _, data = encode_model(item.model)
+                result.models[item.model.k] = data
+                # The predictor node sees the decoded message; decoding is exact (model_codec).
+                predictor.add_model(item.model)
     result.elapsed_s = time.perf_counter() - start
     result.n_forecasts = predictor.n_forecasts
     result.n_errors = predictor.n_errors
@@ -85,13 +100,22 @@ def replay(path, stage: IdentifierStage, horizon: int = 5,
     return result
 
 
-def recorded_models(path, model_topic: Optional[str] = None) -> Dict[int, np.ndarray]:
+class RecordedModels(dict):
+    """``{k: data}`` of a bag's models; ``undecodable`` counts those that did not decode."""
+
+    undecodable: int = 0
+
+
+def recorded_models(path, model_topic: Optional[str] = None) -> RecordedModels:
     """Return ``{k: data}`` of the model messages in the bag (decoded and checked)."""
     topic = model_topic or find_topic(path, MULTI_ARRAY, 'model')
-    models = {}
+    models = RecordedModels()
     for message in bag.read_messages(path, topics=[topic]):
-        msg = bag.deserialize(message.rawdata, MULTI_ARRAY)
-        models[decode_model(msg).k] = np.asarray(msg.data, dtype=np.float64)
+        try:
+            msg = bag.deserialize(message.rawdata, MULTI_ARRAY)
+            models[decode_model(msg).k] = np.asarray(msg.data, dtype=np.float64)
+        except (InputError, ValueError, IndexError, TypeError, KeyError, UnicodeDecodeError):
+            models.undecodable += 1
     return models
 
 
@@ -101,15 +125,29 @@ def compare_models(replayed: Dict[int, np.ndarray], recorded: Dict[int, np.ndarr
     different = [k for k in common if replayed[k].tobytes() != recorded[k].tobytes()]
     return {'compared': len(common), 'identical': len(common) - len(different),
             'different': different, 'only_replayed': sorted(set(replayed) - set(recorded)),
-            'only_recorded': sorted(set(recorded) - set(replayed))}
+            'only_recorded': sorted(set(recorded) - set(replayed)),
+            'undecodable': getattr(recorded, 'undecodable', 0)}
 
 
-def make_stage(params_file: Optional[str], state_file: Optional[str]) -> IdentifierStage:
+def guard_settings(node_params_file: Optional[str]) -> GuardSettings:
+    """Read the identifier node's sequence guard bounds from its params file (or defaults)."""
+    if not node_params_file or not Path(node_params_file).is_file():
+        return GuardSettings()
+    params = load_ros_parameters(node_params_file, 'identifier')
+    defaults = GuardSettings()
+    stamp_s = params.get('max_stamp_jump_s', defaults.max_stamp_jump_ns * 1e-9)
+    return GuardSettings(max_index_jump=params.get('max_index_jump', defaults.max_index_jump),
+                         max_stamp_jump_ns=max(1, int(round(float(stamp_s) * 1e9))),
+                         resync_samples=params.get('resync_samples', defaults.resync_samples))
+
+
+def make_stage(params_file: Optional[str], state_file: Optional[str],
+               guard: Optional[GuardSettings] = None) -> IdentifierStage:
     """Build the identifier stage from a restored state, or from a params file / defaults."""
     if state_file:
-        return IdentifierStage.load(state_file)
+        return IdentifierStage.load(state_file, guard)
     config = IdentifierConfig.from_yaml(params_file) if params_file else IdentifierConfig()
-    return IdentifierStage(MLOSELM(config))
+    return IdentifierStage(MLOSELM(config), guard=guard)
 
 
 def main(argv=None) -> int:
@@ -118,6 +156,9 @@ def main(argv=None) -> int:
     parser.add_argument('bag', help='rosbag2 directory (mcap or sqlite3)')
     parser.add_argument('--params-file', default=str(Path('config') / 'identifier.yaml'),
                         help='identifier parameters (those of the live run)')
+    parser.add_argument('--node-params-file',
+                        default=str(Path('config') / 'identifier_node.yaml'),
+                        help='identifier node parameters: the sequence guard bounds')
     parser.add_argument('--state-file', default='',
                         help='start from this saved identifier state instead')
     parser.add_argument('--sample-topic', default=None)
@@ -125,7 +166,10 @@ def main(argv=None) -> int:
     parser.add_argument('--horizon', type=int, default=5)
     args = parser.parse_args(argv)
     try:
-        stage = make_stage(args.params_file, args.state_file)
+        guard = guard_settings(args.node_params_file)
+        stage = make_stage(args.params_file, args.state_file, guard)
+        # Models up to the restored state's last sample predate the replay: not compared.
+        restored_k = stage.guard.last_k if args.state_file else None
         result = replay(args.bag, stage, args.horizon, args.sample_topic)
     except (InputError, OSError) as exc:
         print(f'replay_bag: {exc}', file=sys.stderr)
@@ -140,14 +184,28 @@ def main(argv=None) -> int:
         print(result.errors.table())
     try:
         recorded = recorded_models(args.bag, args.model_topic)
+    except bag.BagError as exc:
+        print(f'replay_bag: {exc}', file=sys.stderr)
+        return 2
     except InputError as exc:
-        print(f'no recorded models to compare with: {exc}')
-        return 0
+        print(f'no recorded models to compare with: {exc}; nothing was compared')
+        return 1
+    if restored_k is not None:
+        for k in [k for k in recorded if k <= restored_k]:
+            del recorded[k]
     cmp = compare_models(result.models, recorded)
     print(f'models compared with the bag: {cmp["identical"]}/{cmp["compared"]} bit-identical, '
+          f'{len(cmp["different"])} different, {cmp["undecodable"]} undecodable, '
           f'{len(cmp["only_recorded"])} only in the bag, {len(cmp["only_replayed"])} only '
           'replayed')
-    return 0 if not cmp['different'] else 1
+    if not cmp['compared']:
+        print('nothing was compared')
+        return 1
+    if cmp['different'] or cmp['undecodable'] or cmp['only_recorded']:
+        shown = cmp['different'][:5] or cmp['only_recorded'][:5]
+        print(f'DIFFERENCE: the replay does not reproduce the recorded models (k {shown} ...)')
+        return 1
+    return 0
 
 
 if __name__ == '__main__':

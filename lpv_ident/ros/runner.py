@@ -3,8 +3,14 @@ Run the whole node suite: engine simulator -> identifier -> predictor (-> record
 
 Separate processes by default (``--single-process`` puts every node on one executor). The
 runner itself is a small monitor node: it prints a short live status and, at the end, a summary
-(samples, models, forecasts, forecast errors per output). Ctrl-C (SIGINT) or SIGTERM stops the
-nodes in order, simulator first and recorder last, so that a bag is always complete.
+(samples, models, forecasts, forecast errors per output, and every loss: samples lost
+upstream, models not forecast, forecasts not scored). Ctrl-C (SIGINT) or SIGTERM stops the
+nodes in order, simulator first and recorder last, so that a bag is always complete; a signal
+during start-up starts nothing more. The runner and its nodes use ROS_DOMAIN_ID (or
+``--domain-id``) and ROS_AUTOMATIC_DISCOVERY_RANGE (LOCALHOST unless set); each node runs in
+its own SROS2 enclave ``/lpv_ident/<node>`` (docs/security.md). Its temporary files (the
+parameter overrides, the MPC's trained state) live in one directory under TMPDIR, removed at
+the end whatever happens.
 
 Example (the default scenario, 180 s of flight at 10x real time, about 25 s)::
 
@@ -15,6 +21,7 @@ Example (the default scenario, 180 s of flight at 10x real time, about 25 s)::
 import argparse
 import os
 from pathlib import Path
+import shutil
 import signal
 import subprocess
 import sys
@@ -31,6 +38,7 @@ from lpv_ident.utils.validation import InputError
 import numpy as np
 import rclpy
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -42,6 +50,13 @@ MODULES = {'engine_simulator': 'lpv_ident.ros.nodes.engine_simulator_node',
            'predictor': 'lpv_ident.ros.nodes.predictor_node',
            'recorder': 'lpv_ident.ros.nodes.recorder_node',
            'mpc_controller': 'lpv_ident.ros.nodes.mpc_controller_node'}
+#: SROS2 enclave of each node process (security/lpv_ident.policy.xml), of the runner's monitor
+#: and of everything in one process (--single-process).
+ENCLAVE_ROOT = '/lpv_ident'
+MONITOR_ENCLAVE = f'{ENCLAVE_ROOT}/suite_monitor'
+SINGLE_PROCESS_ENCLAVE = f'{ENCLAVE_ROOT}/run_pipeline'
+#: Largest ROS_DOMAIN_ID whose ports Fast DDS can compute (the default port mapping).
+MAX_DOMAIN_ID = 232
 BASE_FILES = {'engine_simulator': ('engine_simulator.yaml', 'engine_simulator_node.yaml'),
               'identifier': ('identifier.yaml', 'identifier_node.yaml'),
               'predictor': ('predictor.yaml',),
@@ -88,6 +103,8 @@ class Monitor(Node):
         self.prior_errors: Optional[ErrorStats] = None
         self.diagnostics: Dict[str, Dict[str, str]] = {}
         self.messages: Dict[str, str] = {}
+        self._progress: tuple = ()
+        self.progress_at = time.monotonic()
         self.error_sub = self.create_subscription(JointState, 'forecast_error', self.on_error,
                                                   STREAM_SUB_QOS)
         self.prior_sub = self.create_subscription(JointState, 'prior_error', self.on_prior,
@@ -117,6 +134,9 @@ class Monitor(Node):
             name = status.name.rsplit('/', 1)[-1]
             self.diagnostics[name] = {kv.key: kv.value for kv in status.values}
             self.messages[name] = status.message
+        progress = tuple(self.count(node, key) for node, key in self.PROGRESS)
+        if progress != self._progress:
+            self._progress, self.progress_at = progress, time.monotonic()
 
     def count(self, node: str, key: str) -> int:
         """Return an integer counter from a node's latest diagnostics (-1 when unknown)."""
@@ -128,16 +148,25 @@ class Monitor(Node):
         return (self.error_sub.get_publisher_count() > 0
                 and self.prior_sub.get_publisher_count() > 0)
 
+    #: Counters whose standing still says the suite has nothing left in flight.
+    PROGRESS = (('identifier', 'messages'), ('identifier', 'models'), ('predictor', 'samples'),
+                ('predictor', 'models'), ('predictor', 'forecasts'),
+                ('predictor', 'errors_scored'))
+    #: With losses the counts never add up: done once nothing moved for this long (s).
+    SETTLE_S = 3.0
+
     def nodes_done(self) -> bool:
         """Return whether the simulator is done and every sample, model and forecast handled."""
         if self.messages.get('engine_simulator') != 'done':
             return False
         total = self.count('engine_simulator', 'samples_total')
         forecasts = self.count('predictor', 'forecasts')
-        return (self.count('identifier', 'messages') == total
+        if (self.count('identifier', 'messages') == total
                 and self.count('predictor', 'samples') == total
                 and forecasts == self.count('identifier', 'models')
-                and self.count('predictor', 'errors_scored') >= forecasts - self.horizon)
+                and self.count('predictor', 'errors_scored') >= forecasts - self.horizon):
+            return True
+        return time.monotonic() - self.progress_at > self.SETTLE_S
 
     def all_received(self) -> bool:
         """Return whether this monitor has every error the predictor reports as scored."""
@@ -193,6 +222,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='identifier state file to start from (with --mpc the default is '
                              'a fresh identification flight, see docs/mpc.md)')
     args = parser.parse_args(argv)
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        parser.error(f'--domain-id must be in [0, {MAX_DOMAIN_ID}]')
     if args.speed_up is None:
         args.speed_up = 2.0 if args.mpc else 10.0
     if args.speed_up <= 0:
@@ -227,31 +258,36 @@ def overrides(args, n_consumers: int) -> dict:
 class Suite:
     """The started nodes (processes or in-process objects) and the monitor."""
 
-    def __init__(self, args):
+    def __init__(self, args, workdir: Path, interrupted: List[int]):
         self.args = args
         self.names = [n for n in NODES if (n != 'recorder' or args.bag)
                       and (n != 'mpc_controller' or args.mpc)]
         # Consumers the simulator waits for: identifier, predictor (+ recorder).
         consumers = len(self.names) - 1
-        self._tmp = tempfile.NamedTemporaryFile('w', suffix='.yaml', prefix='lpv_suite_',
-                                                delete=False)
-        yaml.safe_dump(overrides(args, consumers), self._tmp)
-        self._tmp.close()
-        self.env = dict(os.environ)
-        if args.domain_id is not None:
-            self.env['ROS_DOMAIN_ID'] = str(args.domain_id)
-        self.env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        self.params_file = workdir / 'overrides.yaml'
+        self.params_file.write_text(yaml.safe_dump(overrides(args, consumers)),
+                                    encoding='utf-8')
+        self.env = discovery_environment(args)
+        # The runner's own participant follows the same discovery rules as its nodes.
+        os.environ.update({key: self.env[key] for key in DISCOVERY_VARIABLES})
         self.processes: Dict[str, subprocess.Popen] = {}
-        self.interrupted: List[int] = []
+        self.not_started: List[str] = []
+        self.interrupted = interrupted
         self.nodes: List[Node] = []
         self.context = rclpy.Context()
-        domain = int(self.env.get('ROS_DOMAIN_ID', '0'))
-        ros_args = ['--ros-args', '-r', f'__ns:={args.namespace}'] if args.namespace else []
-        if args.single_process:
-            rclpy.init(args=['runner', *self._ros_args(self.names)], context=self.context,
-                       domain_id=domain)
-        else:
-            rclpy.init(args=['runner', *ros_args], context=self.context, domain_id=domain)
+        domain = int(self.env['ROS_DOMAIN_ID'])
+        ros_args = ['--ros-args', '--enclave', MONITOR_ENCLAVE]
+        if args.namespace:
+            ros_args += ['-r', f'__ns:={args.namespace}']
+        try:
+            if args.single_process:
+                rclpy.init(args=['runner', *self._ros_args(self.names),
+                                 '--enclave', SINGLE_PROCESS_ENCLAVE],
+                           context=self.context, domain_id=domain)
+            else:
+                rclpy.init(args=['runner', *ros_args], context=self.context, domain_id=domain)
+        except _rclpy.RCLError as exc:
+            raise InputError(f'cannot start ROS: {str(exc).splitlines()[0]}') from exc
         self.monitor = Monitor(args.horizon, watch_np=args.mpc, context=self.context)
         if args.single_process:
             # The recorder needs message info, which the EventsExecutor does not deliver.
@@ -267,14 +303,15 @@ class Suite:
         for name in names:
             for file_name in BASE_FILES[name]:
                 out += ['--params-file', str(config_dir() / file_name)]
-        out += ['--params-file', self._tmp.name]
+        out += ['--params-file', str(self.params_file)]
         if self.args.namespace:
             out += ['-r', f'__ns:={self.args.namespace}']
         return out
 
     def start(self) -> None:
-        """Start every node: consumers first, the simulator last."""
+        """Start every node: consumers first, the simulator last; none after a signal."""
         order = [n for n in self.names if n != 'engine_simulator'] + ['engine_simulator']
+        self.not_started = list(order)
         if self.args.single_process:
             from lpv_ident.ros.nodes.engine_simulator_node import EngineSimulatorNode
             from lpv_ident.ros.nodes.identifier_node import IdentifierNode
@@ -287,16 +324,34 @@ class Suite:
             for name in order:
                 if name == 'engine_simulator':
                     self._wait_matched()
+                if self.interrupted:
+                    return
                 node = classes[name](context=self.context)
                 self.nodes.append(node)
                 self.executor.add_node(node)
+                self.not_started.remove(name)
             return
         for name in order:
             if name == 'engine_simulator':
                 self._wait_matched()
-            cmd = [sys.executable, '-m', MODULES[name], *self._ros_args([name])]
+            if self.interrupted:
+                return
+            cmd = [sys.executable, '-m', MODULES[name], *self._ros_args([name]),
+                   '--enclave', f'{ENCLAVE_ROOT}/{name}']
             self.processes[name] = subprocess.Popen(cmd, env=self.env, start_new_session=True,
                                                     preexec_fn=_stop_with_parent)
+            self.not_started.remove(name)
+
+    def wait_up(self, timeout_s: float = 20.0) -> None:
+        """Spin until every started node process shows in the graph (or exited, or timeout)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            present = set(self.monitor.get_node_names())
+            waiting = [name for name, proc in self.processes.items()
+                       if proc.poll() is None and name not in present]
+            if not waiting:
+                return
+            self.executor.spin_once(timeout_sec=0.05)
 
     def _wait_matched(self, timeout_s: float = 120.0) -> None:
         """Spin the monitor until the identifier's and predictor's outputs reach it."""
@@ -330,11 +385,79 @@ class Suite:
         self.monitor.destroy_node()
         self.executor.shutdown()
         rclpy.try_shutdown(context=self.context)
-        Path(self._tmp.name).unlink(missing_ok=True)
         return codes
 
 
-def summary(monitor: Monitor, elapsed_s: float, codes: Dict[str, int], args) -> str:
+#: Environment variables that decide who a participant can discover and be discovered by.
+DISCOVERY_VARIABLES = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')
+
+
+def discovery_environment(args) -> Dict[str, str]:
+    """
+    Return the environment of the suite's processes: domain and discovery range settled.
+
+    ``--domain-id`` wins over ROS_DOMAIN_ID (default 0); ROS_AUTOMATIC_DISCOVERY_RANGE is
+    kept when set, else LOCALHOST (nothing beyond this machine discovers the suite).
+    """
+    env = dict(os.environ)
+    if args.domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(args.domain_id)
+    env.setdefault('ROS_DOMAIN_ID', '0')
+    if not env['ROS_DOMAIN_ID'].isdigit() or int(env['ROS_DOMAIN_ID']) > MAX_DOMAIN_ID:
+        raise InputError(f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']!r}: must be an integer in "
+                         f'[0, {MAX_DOMAIN_ID}]')
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') or (
+        'LOCALHOST')
+    return env
+
+
+def exit_status_text(code: int) -> str:
+    """Describe a node's exit status for the summary."""
+    if code == 0:
+        return 'clean'
+    if code < 0:
+        return f'killed by signal {-code} ({signal.Signals(-code).name})'
+    return f'exit status {code}'
+
+
+def losses(monitor: Monitor) -> List[str]:
+    """Lines accounting for every sample, model and forecast lost on the way (diagnostics)."""
+    ident = monitor.diagnostics.get('identifier', {})
+    pred = monitor.diagnostics.get('predictor', {})
+
+    def value(source, key, default='?'):
+        return source.get(key, default)
+
+    def reasons(source, prefix):
+        found = {k[len(prefix) + 1:]: v for k, v in source.items()
+                 if k.startswith(prefix + '.')}
+        return f' {found}' if found else ''
+    published = monitor.count('engine_simulator', 'samples_published')
+    received = monitor.count('identifier', 'messages')
+    models = monitor.count('identifier', 'models')
+    got_models = monitor.count('predictor', 'loss.models_received')
+    scored = monitor.count('predictor', 'errors_scored')
+    heard = 0 if monitor.forecast_errors is None else monitor.forecast_errors.count
+    rejected = {k[9:]: v for k, v in ident.items() if k.startswith('rejected.')}
+    lines = [f'losses: samples published {published}, reached the identifier {received} '
+             f'(lost upstream {value(ident, "samples_missing")} in gaps, largest '
+             f'{value(ident, "largest_gap")}), rejected {value(ident, "rejected_total")}'
+             f'{" " + str(rejected) if rejected else ""}, held at the end '
+             f'{value(ident, "held")}, resyncs {value(ident, "resyncs")}, stream switches '
+             f'{value(ident, "stream_switches")}',
+             f'  models published {models}, reached the predictor {got_models}, not forecast '
+             f'{value(pred, "loss.models_dropped")}{reasons(pred, "loss.models_dropped")}, '
+             f'waiting at the end {value(pred, "loss.models_waiting")}',
+             f'  forecasts {value(pred, "forecasts")}: scored {scored}, not scored '
+             f'{value(pred, "loss.forecasts_unscored")}'
+             f'{reasons(pred, "loss.forecasts_unscored")}, pending at the end '
+             f'{value(pred, "loss.forecasts_pending")} (the last horizon); forecast errors '
+             f'heard by this monitor {heard} of {scored}']
+    return lines
+
+
+def summary(monitor: Monitor, elapsed_s: float, codes: Dict[str, int], args,
+            not_started=()) -> str:
     """Readable final report."""
     lines = ['', '=== lpv_ident suite summary ===',
              f'wall time {elapsed_s:.1f} s; samples '
@@ -347,6 +470,7 @@ def summary(monitor: Monitor, elapsed_s: float, codes: Dict[str, int], args) -> 
         lines.append(f'identifier: {ident.get("updates", "?")} weight updates, '
                      f'{ident.get("rejected_total", "?")} samples rejected, P positive '
                      f'definite: {ident.get("P.positive_definite", "?")}')
+    lines += losses(monitor)
     if monitor.forecast_errors is not None:
         lines.append(f'k+{args.horizon} forecast error, relative (Eq. 20 forecast, inputs held '
                      f'at u(k)), {monitor.forecast_errors.count} forecasts:')
@@ -370,35 +494,72 @@ def summary(monitor: Monitor, elapsed_s: float, codes: Dict[str, int], args) -> 
                      f'mode {sim.get("mode", "?")}')
     if codes:
         lines.append('node exit statuses: ' + ', '.join(f'{k} {v}' for k, v in codes.items()))
+    if not_started:
+        lines.append('not started: ' + ', '.join(not_started))
     return '\n'.join(lines)
 
 
-def trained_identifier_state(altitude_m: float) -> str:
+def trained_identifier_state(altitude_m: float, directory: Path) -> str:
     """Fly the MPC's identification flight in process; return the saved state file's path."""
     from lpv_ident.ros.mpc_training import save_trained_state
-    handle, path = tempfile.mkstemp(suffix='.npz', prefix='lpv_mpc_identifier_')
-    os.close(handle)
-    n_samples = save_trained_state(path, altitude_m)
+    path = directory / 'mpc_identifier_state.npz'
+    n_samples = save_trained_state(str(path), altitude_m)
     print(f'identifier trained for the MPC on a {n_samples}-sample identification flight '
           f'at {altitude_m:g} m (docs/mpc.md)', flush=True)
-    return path
+    return str(path)
+
+
+def _signal_report(codes: Dict[str, int], not_started: List[str]) -> str:
+    """Return the truthful last line after a signal: what stopped how, what never started."""
+    unclean = {name: code for name, code in codes.items() if code != 0}
+    started = 'during start-up, ' if not_started else ''
+    if not codes:
+        return f'stopped by signal {started}before any node was started'
+    if not unclean:
+        text = f'stopped by signal {started}every started node was shut down cleanly'
+    else:
+        text = (f'stopped by signal {started}NOT every node shut down cleanly: ' + ', '.join(
+            f'{name} {exit_status_text(code)}' for name, code in unclean.items()))
+    if not_started:
+        text += f'; not started: {", ".join(not_started)}'
+    return text
 
 
 def run(args) -> int:
     """Start the suite, wait for the end of the scenario (or Ctrl-C), stop it, summarize."""
-    if args.mpc and not args.identifier_state:
-        args.identifier_state = trained_identifier_state(args.altitude)
-    suite = Suite(args)
-    interrupted = suite.interrupted
+    interrupted: List[int] = []
 
     def on_signal(signum, _frame):
         interrupted.append(signum)
+    # First of all: a signal from now on starts nothing more.
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    workdir = Path(tempfile.mkdtemp(prefix='lpv_suite_'))
+    try:
+        return _run(args, workdir, interrupted)
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(args, workdir: Path, interrupted: List[int]) -> int:
+    if args.mpc and not args.identifier_state:
+        args.identifier_state = trained_identifier_state(args.altitude, workdir)
+    if interrupted:
+        print('stopped by signal before any node was started', flush=True)
+        return 0
+    suite = Suite(args, workdir, interrupted)
+    env = suite.env
+    print(f'suite on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, ROS_AUTOMATIC_DISCOVERY_RANGE='
+          f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} (runner and nodes)', flush=True)
     start = time.monotonic()
     next_status = start + args.status_period
     problem = None
     try:
         suite.start()
+        if interrupted:
+            # Let what was started come up, so that it shuts down cleanly, not half-started.
+            suite.wait_up()
         settled_since = None
         while not interrupted:
             suite.executor.spin_once(timeout_sec=0.05)
@@ -422,14 +583,14 @@ def run(args) -> int:
             if now - start > args.timeout:
                 problem = f'timeout after {args.timeout:g} s'
                 break
+    except InputError as exc:
+        problem = str(exc)
     finally:
         codes = suite.stop()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     elapsed = time.monotonic() - start
-    print(summary(suite.monitor, elapsed, codes, args), flush=True)
+    print(summary(suite.monitor, elapsed, codes, args, suite.not_started), flush=True)
     if interrupted:
-        print('stopped by signal; every node was shut down cleanly', flush=True)
+        print(_signal_report(codes, suite.not_started), flush=True)
         return 0 if all(c == 0 for c in codes.values()) else 1
     if problem:
         print(f'suite problem: {problem}', file=sys.stderr)

@@ -77,11 +77,12 @@ def test_replay_command_line_reports_identity(tmp_path, capsys):
                 name=list(live.name), position=np.asarray(live.position),
                 velocity=np.zeros(0), effort=np.zeros(0))
             writer.write('/engine1/sample', k, bag.serialize(msg, replay.JOINT_STATE))
-    assert replay.main([str(path), '--params-file', '']) == 0
+    # The replay runs, but a bag without models gives nothing to compare: status 1.
+    assert replay.main([str(path), '--params-file', '']) == 1
     out = capsys.readouterr().out
     assert 'replayed 80 samples from /engine1/sample' in out
     assert '79 models' in out
-    assert 'no recorded models' in out
+    assert 'no recorded models' in out and 'nothing was compared' in out
 
 
 def test_recorder_refuses_an_existing_bag_path(tmp_path):

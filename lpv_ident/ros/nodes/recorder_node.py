@@ -6,7 +6,10 @@ received, with the receive time, through :mod:`lpv_ident.ros.bag`. A topic is su
 publisher of it shows up in the ROS graph, with a QoS compatible with the offered ones
 (transient local when every publisher offers it, as for ``model``), whose profiles go into the
 bag's metadata like rosbag2 does. The bag is complete (index + metadata.yaml) once the node is
-destroyed, also on Ctrl-C.
+destroyed, also on Ctrl-C. Killed harder (kill -9, power loss), it loses at most the last
+``flush_period_s`` of messages: everything older is on disk in complete chunks or commits, and
+``recover_bag`` rebuilds the bag from them. A topic whose type this recorder cannot store (not
+a ROS 2 Jazzy type, or publishers that disagree on it) is skipped with a warning and counted.
 """
 
 from collections import deque
@@ -15,7 +18,7 @@ import importlib
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from lpv_ident.ros.bag import BagWriter, make_qos, STORAGES
+from lpv_ident.ros.bag import BagWriter, FLUSH_PERIOD_S, known_type, make_qos, STORAGES
 from lpv_ident.ros.messages import diagnostic_array
 from lpv_ident.ros.node_main import run
 from lpv_ident.ros.parameters import declare, one_of, ParameterError, positive
@@ -70,6 +73,10 @@ class RecorderNode(Node):
         diagnostics_period = declare(self, 'diagnostics_period_s', 1.0,
                                      'Period of the diagnostics message (s)', positive,
                                      dynamic=True)
+        flush_period = float(declare(
+            self, 'flush_period_s', FLUSH_PERIOD_S,
+            'Longest time a received message waits before it is durable on disk (s)',
+            positive, dynamic=True))
         if not bag_path:
             stamp = datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')
             bag_path = str(Path('bags') / f'lpv_ident_{stamp}')
@@ -78,10 +85,12 @@ class RecorderNode(Node):
             raise ParameterError(f"parameter 'bag_path' = {bag_path!r}: exists already; "
                                  'a bag is never overwritten')
         self.bag_path.parent.mkdir(parents=True, exist_ok=True)
-        self.writer = BagWriter(self.bag_path, storage=storage)
+        self.writer = BagWriter(self.bag_path, storage=storage, flush_period_s=flush_period)
         self.wanted = [self.resolve_topic_name(t) for t in topics]
         self.subscriptions_by_topic = {}
+        self.skipped = {}
         self.duplicates = 0
+        self.flush_timer = self.create_timer(flush_period / 4, self.writer.flush_due)
         self.discovery_timer = self.create_timer(float(period), self.discover)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
         self.diag_timer = self.create_timer(float(diagnostics_period), self.publish_diagnostics)
@@ -97,6 +106,13 @@ class RecorderNode(Node):
             if not infos:
                 continue
             type_name = infos[0].topic_type
+            problem = self._unrecordable(topic, {i.topic_type for i in infos})
+            if problem:
+                if self.skipped.get(topic) != problem:
+                    self.skipped[topic] = problem
+                    self.get_logger().warn(f'not recording {topic}: {problem}')
+                continue
+            self.skipped.pop(topic, None)
             transient = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                             for i in infos)
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
@@ -130,15 +146,37 @@ class RecorderNode(Node):
         if len(self.subscriptions_by_topic) == len(self.wanted):
             self.discovery_timer.cancel()
 
+    @staticmethod
+    def _unrecordable(topic: str, type_names) -> str:
+        """Return why ``topic`` cannot be recorded (empty when it can)."""
+        if len(type_names) > 1:
+            return f'its publishers disagree on the type: {sorted(type_names)}'
+        type_name = next(iter(type_names))
+        if not known_type(type_name):
+            return f'{type_name} is not a ROS 2 Jazzy type the bag can store'
+        try:
+            message_type(type_name)
+        except (ImportError, AttributeError, ValueError) as exc:
+            return f'{type_name} cannot be imported here ({exc})'
+        return ''
+
     def publish_diagnostics(self) -> None:
         """Publish the bag path and the number of messages stored per topic."""
         values = {'bag_path': str(self.bag_path)}
         values.update({f'count.{t}': n for t, n in self.writer.counts.items()})
-        missing = [t for t in self.wanted if t not in self.subscriptions_by_topic]
+        missing = [t for t in self.wanted
+                   if t not in self.subscriptions_by_topic and t not in self.skipped]
         values['waiting_for'] = ' '.join(missing)
         values['duplicates_dropped'] = self.duplicates
-        level = DiagnosticStatus.WARN if missing else DiagnosticStatus.OK
-        message = 'recording' if not missing else f'no publisher yet for {missing}'
+        values['skipped_topics'] = len(self.skipped)
+        values.update({f'skipped.{t}': why for t, why in self.skipped.items()})
+        values['flushes'] = self.writer.n_flushes
+        level = DiagnosticStatus.WARN if (missing or self.skipped) else DiagnosticStatus.OK
+        message = 'recording'
+        if self.skipped:
+            message = f'not recording {sorted(self.skipped)}: type not storable'
+        elif missing:
+            message = f'no publisher yet for {missing}'
         self.diag_pub.publish(diagnostic_array(self, values, level, message))
 
     def destroy_node(self):
