@@ -104,6 +104,11 @@ def read_state(path: Union[str, Path]) -> Tuple[dict, Dict[str, np.ndarray]]:
         raise StateError(f'{path}: {size} bytes is larger than any state ({MAX_STATE_BYTES})')
     try:
         raw = path.read_bytes()
+        # The archive must end the file: its end record (22 bytes + comment) comes last.
+        end = raw.rfind(b'PK\x05\x06')
+        if end < 0 or end + 22 + int.from_bytes(raw[end + 20:end + 22], 'little') != len(raw):
+            raise StateError(f'{path}: damaged or not a state file (no archive end record '
+                             'at the end of the file)')
         with zipfile.ZipFile(io.BytesIO(raw)) as archive:
             infos = {info.filename: info for info in archive.infolist()}
             total = sum(info.file_size for info in infos.values())

@@ -4,10 +4,10 @@ from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import bag, replay
 from lpv_ident.ros.stages import IdentifierStage
+from node_suite import sample_message, Suite
 import numpy as np
 import pytest
 from ros_helpers import engine_like_rows, NodeProcess
-from test_nodes_identifier import sample_message, Suite
 import yaml
 
 pytestmark = pytest.mark.ros

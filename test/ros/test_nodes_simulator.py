@@ -6,11 +6,11 @@ from lpv_ident.ros import model_codec
 from lpv_ident.ros.qos import sample_sub_qos
 from lpv_ident.ros.sample_codec import decode_sample
 from lpv_ident.ros.stages import IdentifierStage, PredictorStage
+from node_suite import HORIZON, Suite
 import numpy as np
 import pytest
 from ros_helpers import NodeProcess, private_domain_id
 from sensor_msgs.msg import JointState
-from test_nodes_identifier import HORIZON, Suite
 
 pytestmark = pytest.mark.ros
 SIM_ARGS = ['--params-file', 'config/engine_simulator.yaml', '-p', 'speed_up:=10.0']
