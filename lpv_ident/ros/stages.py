@@ -135,11 +135,19 @@ class IdentifierStage:
             return own
         outputs = []
         new_stream = admission.new_stream or unlocked_restore
+        resumed_after = admission.resumed_after
+        if resumed_after is not None and admission.accepted[0].k > resumed_after + 1:
+            self._count_gap(admission.accepted[0].k - resumed_after - 1)
         for candidate in admission.accepted:
             out = self._identify(candidate, new_stream, admission.switched_stream)
             new_stream = new_stream and not out.accepted
             outputs.append(out)
         return replace(outputs[-1], released=tuple(outputs[:-1]))
+
+    def _count_gap(self, gap: int) -> None:
+        """Account ``gap`` samples lost upstream (indices skipped within a stream)."""
+        self.samples_missing += gap
+        self.largest_gap = max(self.largest_gap, gap)
 
     def _identify(self, sample: DecodedSample, new_stream: bool,
                   switched: bool) -> IdentifierOutput:
@@ -156,9 +164,7 @@ class IdentifierStage:
             return self._reject(sample, result.reason, result.detail)
         previous_k = self.guard.last_k
         if not new_stream and previous_k is not None and sample.k > previous_k + 1:
-            gap = sample.k - previous_k - 1
-            self.samples_missing += gap
-            self.largest_gap = max(self.largest_gap, gap)
+            self._count_gap(sample.k - previous_k - 1)
         self.k_offset = offset
         self.guard.commit(sample)
         self.n_streams += int(new_stream and switched)
@@ -414,6 +420,9 @@ class PredictorStage:
         for _, reason, _ in admission.rejected:
             self._add(self.samples_rejected, reason)
         forecasts, errors = [], []
+        resumed_after = admission.resumed_after
+        if resumed_after is not None and admission.accepted[0].k > resumed_after + 1:
+            self.samples_missing += admission.accepted[0].k - resumed_after - 1
         for i, admitted in enumerate(admission.accepted):
             new_stream = admission.new_stream and i == 0
             if new_stream and self.latest_k is not None:

@@ -28,7 +28,7 @@ ROWS = engine_like_rows(300, seed=13)
 
 @pytest.fixture(scope='module')
 def good_state(tmp_path_factory):
-    """A state saved by a stage after 300 samples, as bytes, and the (meta, arrays) in it."""
+    """Return a state saved by a stage after 300 samples: its bytes and (meta, arrays)."""
     stage = IdentifierStage(MLOSELM(IdentifierConfig()))
     for k, row in enumerate(ROWS):
         msg = sample_message(k, row, stream_id=2)
@@ -64,7 +64,7 @@ def _skew_p(meta, arrays):
 
 
 def _huge_header(data, state):
-    """A member whose .npy header claims 298 GiB (200000 x 200000 float64)."""
+    """Give the weights a .npy header that claims 298 GiB (200000 x 200000 float64)."""
     header = io.BytesIO()
     np.lib.format.write_array_header_1_0(header, {'descr': '<f8', 'fortran_order': False,
                                                   'shape': (200_000, 200_000)})
@@ -174,8 +174,8 @@ def test_the_identifier_node_refuses_a_corrupt_state_in_one_line_with_status_2(
 
 
 @pytest.mark.ros
-def test_the_identifier_node_falls_back_to_the_previous_state_and_says_so(good_state,
-                                                                         tmp_path):
+def test_the_identifier_node_falls_back_to_the_previous_state_and_says_so(
+        good_state, tmp_path):
     path = tmp_path / 'state.npz'
     previous_path(path).write_bytes(good_state[0])
     path.write_bytes(good_state[0][:100])
