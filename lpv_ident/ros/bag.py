@@ -203,7 +203,8 @@ def _damaged(path, exc: Exception) -> BagError:
     hint = '' if not Path(path).is_dir() or (Path(path) / 'metadata.yaml').is_file() else (
         ' (no metadata.yaml: the recorder did not finish it; '
         f'`recover_bag {path}` rebuilds it from what is on disk)')
-    return BagError(f'bag {path} cannot be read: {type(exc).__name__}: {exc}{hint}')
+    reason = ' '.join(str(exc).split())   # one line, whatever the library wrote
+    return BagError(f'bag {path} cannot be read: {type(exc).__name__}: {reason}{hint}')
 
 
 def read_messages(path, topics: Optional[Iterable[str]] = None) -> Iterator[BagMessage]:

@@ -343,12 +343,16 @@ class Suite:
             self.not_started.remove(name)
 
     def wait_up(self, timeout_s: float = 20.0) -> None:
-        """Spin until every started node process shows in the graph (or exited, or timeout)."""
+        """
+        Spin until every started node process is up (or exited, or ``timeout_s`` passed).
+
+        Up means spinning: its first diagnostics arrived. A node merely visible in the graph
+        may still be starting (compiling its kernels), and a signal then would cut it short.
+        """
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            present = set(self.monitor.get_node_names())
             waiting = [name for name, proc in self.processes.items()
-                       if proc.poll() is None and name not in present]
+                       if proc.poll() is None and name not in self.monitor.diagnostics]
             if not waiting:
                 return
             self.executor.spin_once(timeout_sec=0.05)

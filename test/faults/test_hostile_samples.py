@@ -1,6 +1,8 @@
 """
-Fault injection, regression table: every hostile sample kind is refused, counted per reason,
-and leaves the identifier bit-identical to a run that never saw it.
+Fault injection, regression table: every hostile sample kind is refused and counted.
+
+Each kind is refused with its reason and leaves the identifier bit-identical to a run that
+never saw it.
 
 The 35 kinds refused before issue #11 are kept here as a table (hostile_samples.KINDS); the 5
 new ones are the stray samples that used to be accepted (item 2 and 6 of the issue).

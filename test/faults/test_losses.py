@@ -1,6 +1,8 @@
 """
-Fault injection, item 7: a burst that overruns a keep-last publisher loses samples; every one
-of them is counted (gap sizes), and every model and forecast is accounted for.
+Fault injection, item 7: every loss is counted, none is silent.
+
+A burst that overruns a keep-last publisher loses samples: every one is counted (gap sizes),
+and every model and forecast is accounted for (forecast, dropped per reason, or waiting).
 """
 
 import time

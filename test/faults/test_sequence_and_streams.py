@@ -1,6 +1,8 @@
 """
-Fault injection, items 2 and 6: one stray sample cannot jam the identifier, a source that
-really jumped is resynchronized, and a second source interleaved on the topic is rejected.
+Fault injection, items 2 and 6: stray samples cannot jam the identifier nor mix streams.
+
+One stray sample is rejected and changes nothing, a source that really jumped is
+resynchronized, and a second source interleaved on the topic is rejected.
 """
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -86,11 +88,12 @@ def test_two_interleaved_sources_cannot_take_the_lock_from_each_other(tmp_path):
             intruder.publish(sample_message(500 + k, other[k], stream_id=8))
             s.probe.executor.spin_once(timeout_sec=0.002)
         models_ref, errors_ref = offline_run(rows)
-        s.probe.spin_until(lambda: len(s.models) == 119, what="a model for every sample of 7")
+        s.probe.spin_until(lambda: len(s.models) == 119, what='a model for every sample of 7')
         for msg in s.models:
             model = model_codec.decode_model(msg)
             np.testing.assert_array_equal(model.A, models_ref[model.k].A)
         s.probe.spin_until(lambda: len(s.errors) == len(errors_ref), what='7 forecast, scored')
+
         def intruder_accounted(node, rejected_key, held_key):
             diag = s.diagnostics_of(node) or {}
             return int(diag.get(rejected_key, 0)) + int(diag.get(held_key, 0)) == 120

@@ -2,38 +2,14 @@
 
 import signal
 import subprocess
-import sys
 import time
 
 from lpv_ident.ros import bag
 import pytest
-from ros_helpers import private_domain_id, REPO, ros_env, warm_core_cache
+from runner_helpers import finish, start_runner
 import yaml
 
 pytestmark = pytest.mark.ros
-
-
-def start_runner(tmp_path, *args):
-    warm_core_cache()
-    log = open(tmp_path / 'runner.log', 'w')
-    cmd = [sys.executable, '-m', 'lpv_ident.ros.runner', '--domain-id', str(private_domain_id()),
-           *args]
-    proc = subprocess.Popen(cmd, cwd=str(REPO), env=ros_env(0), stdout=log,
-                            stderr=subprocess.STDOUT)
-    return proc, tmp_path / 'runner.log'
-
-
-def finish(proc, timeout):
-    """Wait for the runner; on a timeout stop it with SIGINT (it stops its nodes) and fail."""
-    try:
-        return proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        raise
 
 
 def bag_counts(path):
@@ -49,6 +25,13 @@ def test_runner_runs_a_short_scenario_and_records_it(tmp_path):
     assert finish(proc, 150) == 0, log.read_text()
     out = log.read_text()
     assert 'samples 151, models 150' in out
+    # Every loss accounted for in the summary (none here).
+    assert ('losses: samples published 151, reached the identifier 151 (lost upstream 0 in '
+            'gaps, largest 0), rejected 0') in out
+    assert 'models published 150, reached the predictor 150, not forecast 0' in out
+    assert 'forecasts 150: scored 145, not scored 0, pending at the end 5' in out
+    assert 'heard by this monitor 145 of 145' in out
+    assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (runner and nodes)' in out
     assert 'k+5 forecast error' in out and '145 forecasts' in out
     assert 'node exit statuses: engine_simulator 0, identifier 0, predictor 0, recorder 0' in out
     counts = bag_counts(bag_path)
@@ -87,9 +70,12 @@ def test_sigint_stops_every_node_cleanly_and_leaves_a_complete_bag(tmp_path):
 def test_runner_with_the_mpc_in_the_loop_holds_np(tmp_path):
     # Identification flight in process, then simulator (external fuel) + identifier
     # (restored) + predictor + mpc_controller as processes, 10 s of the Figure 3 flight.
+    scratch = tmp_path / 'tmp'
+    scratch.mkdir()
     proc, log = start_runner(tmp_path, '--mpc', '--duration', '10', '--speed-up', '1',
-                             '--quiet')
+                             '--quiet', env={'TMPDIR': str(scratch)})
     assert finish(proc, 240) == 0, log.read_text()
+    assert list(scratch.iterdir()) == []   # the trained state and overrides were removed
     out = log.read_text()
     line = next(row for row in out.splitlines() if row.startswith('MPC: '))
     deviation = float(line.split('max |np - 100 %| ')[1].split(' %')[0])
