@@ -103,6 +103,7 @@ def kill_tries(tries: int, directory: Path, seed: int = 0, max_delay_s: float = 
     reference = reference_states(samples)
     path = directory / 'identifier_state.npz'
     records = []
+    ever_saved = False
     for attempt in range(tries):
         read_fd, write_fd = os.pipe()
         pid = os.fork()
@@ -120,14 +121,22 @@ def kill_tries(tries: int, directory: Path, seed: int = 0, max_delay_s: float = 
         saved = [int(line) for line in _read_lines(read_fd, until_ready=False)
                  if line.lstrip('-').isdigit()]
         os.close(read_fd)
-        records.append(check_state(path, saved, reference, attempt))
+        ever_saved = ever_saved or bool(saved)
+        records.append(check_state(path, saved, reference, attempt, ever_saved))
     return records
 
 
-def check_state(path: Path, saved, reference, attempt: int) -> dict:
+def check_state(path: Path, saved, reference, attempt: int, ever_saved: bool) -> dict:
     """Restore the state a kill left and compare it with the reference run."""
     record = {'try': attempt, 'saves_completed': len(saved),
               'last_reported_k': saved[-1] if saved else None}
+    if not ever_saved and not path.exists() and not previous_path(path).exists():
+        # Killed before the very first save completed: there was never a state to lose.
+        record.update(loadable=True, nothing_saved_yet=True, restored_k=None,
+                      from_fallback=False, identical_to_reference=True,
+                      not_older_than_last_save=True, lost_samples=0,
+                      temporaries=len(list(path.parent.glob(f'.{path.name}.tmp-*'))))
+        return record
     try:
         restored = IdentifierStage.restore(path)
     except Exception as exc:  # noqa: B902 any failure to restore is what this test counts
@@ -159,6 +168,7 @@ def summarize(records) -> dict:
                                         for r in records),
             'restored_from_fallback': sum(r.get('from_fallback', False) for r in records),
             'max_temporaries_left': max((r.get('temporaries', 0) for r in records), default=0),
+            'killed_before_any_save': sum(r.get('nothing_saved_yet', False) for r in records),
             'lost_samples_per_try': sorted({r.get('lost_samples', 0) for r in records}),
             'saves_per_try_median': sorted(r['saves_completed'] for r in records)[
                 len(records) // 2]}

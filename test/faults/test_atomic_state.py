@@ -34,7 +34,9 @@ def test_kill_9_at_random_moments_of_a_save_never_loses_or_corrupts_the_state(tm
     assert summary['unloadable'] == 0, [r for r in records if not r['loadable']]
     assert summary['corrupted'] == 0 and summary['older_than_last_save'] == 0, summary
     assert set(summary['lost_samples_per_try']) <= {0, 1}, summary
-    assert summary['max_temporaries_left'] <= 1, summary
+    # A kill leaves at most its own two temporaries (new content, fallback link); the next
+    # save removes them, so they never pile up.
+    assert summary['max_temporaries_left'] <= 2, summary
     assert result.returncode == 0, result.stdout + result.stderr
 
 
