@@ -22,14 +22,20 @@ never moves the lock and costs nothing but itself; a restarted source (new strea
 same stream after a long gap) takes over after ``resync_samples`` samples, none of them lost;
 and two sources interleaved never take the lock from each other: the one that held it first
 keeps it and every sample of the other is rejected as ``other_stream``.
+
+The guard also counts the samples lost upstream: ``samples_missing`` adds up the indices of
+the locked stream that never arrived (a gap of n indices minus the samples in it that came and
+were refused), across resynchronizations within the stream, never across a switch of stream.
 """
 
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Set, Tuple
 
 from lpv_ident.ros.sample_codec import DecodedSample
 from lpv_ident.utils.validation import InputError
 
+#: Most indices remembered as seen but not committed (a flood of strays stops being tracked).
+MAX_SEEN = 10_000
 #: Reasons a sample can be rejected for by the guard.
 GUARD_REASONS = ('duplicate', 'out_of_order', 'stamp_order', 'index_jump', 'stamp_jump',
                  'other_stream')
@@ -88,6 +94,10 @@ class SequenceGuard:
         self.n_resyncs = 0
         self.n_stream_switches = 0
         self.last_resync = ''
+        self.samples_missing = 0
+        self.largest_gap = 0
+        self._seen: Set[int] = set()
+        self._resumed_after: Optional[int] = None
 
     @property
     def n_held(self) -> int:
@@ -112,6 +122,9 @@ class SequenceGuard:
     def admit(self, sample: DecodedSample) -> Admission:
         """Decide on ``sample``; call :meth:`commit` for each accepted sample that was used."""
         admission = Admission()
+        if (sample.stream_id == self.stream_id and self.last_k is not None
+                and sample.k > self.last_k and len(self._seen) < MAX_SEEN):
+            self._seen.add(sample.k)
         if not self.locked:
             self.locked, self.stream_id = True, sample.stream_id
             admission.accepted.append(sample)
@@ -167,6 +180,9 @@ class SequenceGuard:
                             f'{released[0].k} ({reason})')
         if not switched:
             admission.resumed_after = self.last_k
+        else:
+            self._seen = set()
+        self._resumed_after = admission.resumed_after
         self.stream_id, self.last_k, self.last_stamp_ns = released[0].stream_id, None, None
         admission.accepted.extend(released)
         admission.new_stream = True
@@ -175,6 +191,14 @@ class SequenceGuard:
 
     def commit(self, sample: DecodedSample) -> None:
         """Record ``sample`` (of the locked stream) as the latest accepted one."""
+        base = self.last_k if self.last_k is not None else self._resumed_after
+        if base is not None and sample.stream_id == self.stream_id and sample.k > base + 1:
+            came = sum(1 for k in self._seen if base < k < sample.k)
+            gap = sample.k - base - 1 - came
+            self.samples_missing += gap
+            self.largest_gap = max(self.largest_gap, gap)
+        self._seen = {k for k in self._seen if k > sample.k}
+        self._resumed_after = None
         self.locked = True
         self.stream_id = sample.stream_id
         self.last_k = sample.k
@@ -201,3 +225,4 @@ class SequenceGuard:
         self.locked, self.stream_id = locked, integer('stream_id', state.get('stream_id'))
         self.last_k, self.last_stamp_ns = last_k, stamp
         self._chain = []
+        self._seen = set()

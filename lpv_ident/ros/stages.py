@@ -84,8 +84,6 @@ class IdentifierStage:
         self.n_messages = 0
         self.n_models = 0
         self.n_streams = 0
-        self.samples_missing = 0
-        self.largest_gap = 0
         self.rejected: Dict[str, int] = {}
         self.last_errors = deque(maxlen=last_errors)
 
@@ -135,19 +133,11 @@ class IdentifierStage:
             return own
         outputs = []
         new_stream = admission.new_stream or unlocked_restore
-        resumed_after = admission.resumed_after
-        if resumed_after is not None and admission.accepted[0].k > resumed_after + 1:
-            self._count_gap(admission.accepted[0].k - resumed_after - 1)
         for candidate in admission.accepted:
             out = self._identify(candidate, new_stream, admission.switched_stream)
             new_stream = new_stream and not out.accepted
             outputs.append(out)
         return replace(outputs[-1], released=tuple(outputs[:-1]))
-
-    def _count_gap(self, gap: int) -> None:
-        """Account ``gap`` samples lost upstream (indices skipped within a stream)."""
-        self.samples_missing += gap
-        self.largest_gap = max(self.largest_gap, gap)
 
     def _identify(self, sample: DecodedSample, new_stream: bool,
                   switched: bool) -> IdentifierOutput:
@@ -162,9 +152,6 @@ class IdentifierStage:
                            t_s=sample.stamp_ns * 1e-9)
         if not result.accepted:
             return self._reject(sample, result.reason, result.detail)
-        previous_k = self.guard.last_k
-        if not new_stream and previous_k is not None and sample.k > previous_k + 1:
-            self._count_gap(sample.k - previous_k - 1)
         self.k_offset = offset
         self.guard.commit(sample)
         self.n_streams += int(new_stream and switched)
@@ -235,8 +222,8 @@ class IdentifierStage:
         values = {'messages': self.n_messages, 'models': self.n_models,
                   'streams': self.n_streams, 'samples_accepted': core.n_samples,
                   'updates': core.n_updates, 'trained_pairs': core.n_trained,
-                  'gaps': core.n_gaps, 'samples_missing': self.samples_missing,
-                  'largest_gap': self.largest_gap, 'p_resets': core.n_p_resets,
+                  'gaps': core.n_gaps, 'samples_missing': guard.samples_missing,
+                  'largest_gap': guard.largest_gap, 'p_resets': core.n_p_resets,
                   'numerical_skips': core.n_numerical_skips,
                   'rejected_total': sum(self.rejected.values()),
                   'held': guard.n_held, 'resyncs': guard.n_resyncs,
@@ -325,7 +312,6 @@ class PredictorStage:
         self.n_forecasts = 0
         self.n_errors = 0
         self.n_stream_resets = 0
-        self.samples_missing = 0
         self.samples_rejected: Dict[str, int] = {}
         self.models_dropped: Dict[str, int] = {}
         self.forecasts_unscored: Dict[str, int] = {}
@@ -365,8 +351,9 @@ class PredictorStage:
         models_received = forecasts + models_dropped + models_waiting;
         forecasts = forecasts_scored + forecasts_unscored + forecasts_pending.
         """
-        values = {'samples': self.n_samples, 'samples_missing': self.samples_missing,
+        values = {'samples': self.n_samples, 'samples_missing': self.guard.samples_missing,
                   'samples_rejected': sum(self.samples_rejected.values()),
+                  'samples_held': self.guard.n_held,
                   'models_received': self.n_models, 'forecasts': self.n_forecasts,
                   'models_dropped': sum(self.models_dropped.values()),
                   'models_waiting': len(self.waiting_models),
@@ -420,16 +407,9 @@ class PredictorStage:
         for _, reason, _ in admission.rejected:
             self._add(self.samples_rejected, reason)
         forecasts, errors = [], []
-        resumed_after = admission.resumed_after
-        if resumed_after is not None and admission.accepted[0].k > resumed_after + 1:
-            self.samples_missing += admission.accepted[0].k - resumed_after - 1
         for i, admitted in enumerate(admission.accepted):
-            new_stream = admission.new_stream and i == 0
-            if new_stream and self.latest_k is not None:
+            if admission.new_stream and i == 0 and self.latest_k is not None:
                 self._reset()
-            previous = self.guard.last_k
-            if not new_stream and previous is not None and admitted.k > previous + 1:
-                self.samples_missing += admitted.k - previous - 1
             self.guard.commit(admitted)
             more_forecasts, more_errors = self._store(admitted)
             forecasts += more_forecasts

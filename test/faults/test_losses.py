@@ -57,7 +57,8 @@ def test_a_burst_through_a_keep_last_publisher_loses_nothing_silently(tmp_path):
         received, missing = int(ident['messages']), int(ident['samples_missing'])
         assert missing > 0 and int(ident['largest_gap']) > 0, 'the burst lost nothing'
         assert received + missing == BURST, ident
-        assert int(pred['loss.samples']) + int(pred['loss.samples_missing']) == BURST, pred
+        assert sum(int(pred[f'loss.{key}']) for key in (
+            'samples', 'samples_missing', 'samples_rejected', 'samples_held')) == BURST, pred
         got = int(pred['loss.models_received'])
         assert got <= int(ident['models'])   # the rest lost in transit: the runner shows it
         assert got == (int(pred['loss.forecasts']) + int(pred['loss.models_dropped'])

@@ -24,8 +24,8 @@ ALLOWED = {
     'ros': {'ros', 'identification', 'engine', 'mpc', 'utils'},
 }
 #: Modules of ros/ that must run without rclpy (the offline replay uses them).
-ROS_FREE = ('ros/model_codec.py', 'ros/sample_codec.py', 'ros/stages.py', 'ros/bag.py',
-            'ros/replay.py')
+ROS_FREE = ('ros/model_codec.py', 'ros/sample_codec.py', 'ros/sequence_guard.py',
+            'ros/stages.py', 'ros/bag.py', 'ros/bag_recovery.py', 'ros/replay.py')
 ROS_PACKAGES = ('rclpy', 'rcl_interfaces', 'std_msgs', 'sensor_msgs', 'trajectory_msgs',
                 'diagnostic_msgs', 'rosgraph_msgs', 'builtin_interfaces')
 

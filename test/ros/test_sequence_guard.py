@@ -109,3 +109,19 @@ def test_the_lock_survives_state_and_bad_settings_are_refused():
         copy.restore({'locked': True, 'stream_id': 3, 'last_k': 4.5, 'last_stamp_ns': 1})
     with pytest.raises(InputError, match='resync_samples'):
         GuardSettings(resync_samples=0)
+
+
+def test_samples_lost_upstream_are_counted_once_and_refused_ones_not_at_all():
+    guard = SequenceGuard(GuardSettings(max_index_jump=100, resync_samples=3))
+    feed(guard, [_sample(k) for k in range(10)])
+    # 10..14 never come; 15 comes with a stamp going back (held, then rejected), 16.. go on.
+    feed(guard, [_sample(15, stamp_ns=0)] + [_sample(k) for k in range(16, 20)])
+    assert guard.samples_missing == 5 and guard.largest_gap == 5
+    # A jump of 1000 the source keeps: the 979 indices between 20 and 1000 (minus one stray
+    # that came and was rejected) are lost upstream; the released chain loses nothing.
+    feed(guard, [_sample(500, stamp_ns=1)] + [_sample(k) for k in range(1000, 1005)])
+    assert guard.n_resyncs == 1
+    assert guard.samples_missing == 5 + (1000 - 19 - 1) - 1
+    # A switch to another stream counts no gap across the streams.
+    feed(guard, [_sample(k, stream_id=4) for k in range(5)])
+    assert guard.n_stream_switches == 1 and guard.samples_missing == 5 + 979

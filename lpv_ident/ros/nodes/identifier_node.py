@@ -185,7 +185,7 @@ class IdentifierNode(Node):
             'index_jump', 'stamp_jump', 'stamp_order')))
         moves = self._since_last('moves', stage.guard.n_resyncs + stage.guard.n_stream_switches)
         accepted = self._since_last('accepted', stage.identifier.n_samples)
-        missing = self._since_last('missing', stage.samples_missing)
+        missing = self._since_last('missing', stage.guard.samples_missing)
         failures = self._since_last('failures', self.n_save_failures)
         level, message = DiagnosticStatus.OK, 'identifying'
         if values.get('P.positive_definite') == 'False':

@@ -134,7 +134,7 @@ class PredictorNode(Node):
                 values[f'mean_abs_error_pct.{name}'] = f'{mean:.6g}'
                 values[f'max_abs_error_pct.{name}'] = f'{worst:.6g}'
         lost = (sum(stage.models_dropped.values()) + sum(stage.forecasts_unscored.values())
-                + stage.samples_missing + sum(stage.samples_rejected.values()))
+                + stage.guard.samples_missing + sum(stage.samples_rejected.values()))
         grown, self._lost_seen = lost - self._lost_seen, lost
         level = DiagnosticStatus.WARN if (self.n_bad_models or grown) else DiagnosticStatus.OK
         message = 'forecasting' if stage.n_forecasts else 'waiting for models and samples'
