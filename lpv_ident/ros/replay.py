@@ -81,9 +81,6 @@ def replay(path, stage: IdentifierStage, horizon: int = 5,
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         out = stage.process(msg.name, msg.position, stamp_ns)
         result.n_samples += 1
-        if not out.accepted and not out.released:
-            result.n_rejected += int(not out.held)
-            continue
         for item in (*out.released, out):
             if not item.accepted:
                 continue
@@ -94,6 +91,7 @@ def replay(path, stage: IdentifierStage, horizon: int = 5,
                 # The predictor node sees the decoded message; decoding is exact (model_codec).
                 predictor.add_model(item.model)
     result.elapsed_s = time.perf_counter() - start
+    result.n_rejected = sum(stage.rejected.values())
     result.n_forecasts = predictor.n_forecasts
     result.n_errors = predictor.n_errors
     result.errors = predictor.stats

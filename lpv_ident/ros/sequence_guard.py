@@ -67,8 +67,7 @@ class Admission:
     ``rejected`` lists (sample, reason, detail) of samples refused now (this one, or a chain
     discarded by it). ``held`` is True when this sample waits in the candidate chain, with
     ``reason`` and ``detail`` saying why; ``switched_stream`` when the lock moved to another
-    stream id; ``resumed_after`` the latest index of the stream before it resynchronized
-    within that same stream (the indices between are lost upstream), else None.
+    stream id (not just resynchronized within one).
     """
 
     accepted: List[DecodedSample] = field(default_factory=list)
@@ -78,7 +77,6 @@ class Admission:
     reason: str = ''
     detail: str = ''
     switched_stream: bool = False
-    resumed_after: Optional[int] = None
 
 
 class SequenceGuard:
@@ -178,11 +176,10 @@ class SequenceGuard:
         self.last_resync = (f'{"stream " + str(self.stream_id) if switched else "k"} '
                             f'{self.last_k} -> stream {released[0].stream_id} k '
                             f'{released[0].k} ({reason})')
-        if not switched:
-            admission.resumed_after = self.last_k
-        else:
+        # Within the stream the indices skipped count as lost upstream; across streams not.
+        self._resumed_after = None if switched else self.last_k
+        if switched:
             self._seen = set()
-        self._resumed_after = admission.resumed_after
         self.stream_id, self.last_k, self.last_stamp_ns = released[0].stream_id, None, None
         admission.accepted.extend(released)
         admission.new_stream = True
