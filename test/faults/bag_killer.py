@@ -61,7 +61,9 @@ def check_bag(path: Path, storage: str, sent, killed_at: float) -> dict:
                   due=len(due), has_all_due=set(due) <= set(ks),
                   published_before_kill=len(before_kill),
                   lost_at_kill=len(before_kill) - len(ks),
-                  lost_window_s=round(killed_at - sent[len(ks) - 1][1], 3) if ks else None)
+                  # How long before the kill the oldest lost message was published.
+                  oldest_lost_age_s=round(killed_at - sent[len(ks)][1], 3)
+                  if len(ks) < len(before_kill) else 0.0)
     if storage == 'mcap':
         record['mcap_library_messages'] = _mcap_library_count(path)
     return record

@@ -35,7 +35,7 @@ def test_recorders_killed_at_random_moments_leave_recoverable_bags(tmp_path):
     failures = [r for r in records if not passed(r)]
     assert not failures, failures
     # Nothing older than the last second was lost.
-    assert all(r['lost_window_s'] < LATE_S for r in records), records
+    assert all(r['oldest_lost_age_s'] < LATE_S for r in records), records
     for record in records:
         path = tmp_path / record['bag']
         info = yaml.safe_load((path / 'metadata.yaml').read_text())
