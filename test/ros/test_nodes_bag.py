@@ -37,7 +37,12 @@ def test_record_then_replay_reproduces_the_live_models(tmp_path, storage):
         def stored():
             diag = s.diagnostics_of('recorder')
             return diag is not None and all(diag.get(k) == v for k, v in expected.items())
-        s.probe.spin_until(stored, what=f'recorder counts {expected}')
+        try:
+            s.probe.spin_until(stored, what=f'recorder counts {expected}')
+        except AssertionError as exc:
+            raise AssertionError(f'{exc}; last recorder diagnostics '
+                                 f'{s.diagnostics_of("recorder")}; output:\n'
+                                 f'{recorder.output}') from exc
         assert recorder.stop() == 0, recorder.output
         assert 'closed' in recorder.output
     finally:

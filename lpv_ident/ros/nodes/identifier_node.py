@@ -196,9 +196,12 @@ class IdentifierNode(Node):
                        f'than {stage.guard.stream_id} rejected since last report')
         elif failures:
             level, message = DiagnosticStatus.ERROR, f'{failures} state save(s) failed'
-        elif rejected and not accepted:
+        elif not accepted and (jumps or stage.guard.n_held):
+            # Samples keep coming and none continues the sequence: not a replay (those are
+            # only WARN below), the source has jumped or the stream is blocked.
             level = DiagnosticStatus.ERROR
-            message = f'no sample accepted since last report, {rejected} rejected'
+            message = (f'no sample accepted since last report: {jumps} jump(s) rejected, '
+                       f'{stage.guard.n_held} held')
         elif jumps or moves or stage.guard.n_held:
             level = DiagnosticStatus.WARN
             message = (f'sequence: {jumps} jump(s) rejected, {stage.guard.n_held} held, '
