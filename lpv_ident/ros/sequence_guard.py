@@ -117,12 +117,32 @@ class SequenceGuard:
         admission.rejected.extend(self._chain)
         self._chain = []
 
-    def admit(self, sample: DecodedSample) -> Admission:
-        """Decide on ``sample``; call :meth:`commit` for each accepted sample that was used."""
-        admission = Admission()
+    def refused(self, sample: DecodedSample) -> None:
+        """
+        Note that ``sample`` came but was not used: its index is not lost upstream.
+
+        The guard notes this itself for what it rejects or holds; a caller that drops an
+        accepted sample (the core refusing its values) says so here.
+        """
         if (sample.stream_id == self.stream_id and self.last_k is not None
                 and sample.k > self.last_k and len(self._seen) < MAX_SEEN):
             self._seen.add(sample.k)
+
+    def admit(self, sample: DecodedSample) -> Admission:
+        """Decide on ``sample``; call :meth:`commit` for each accepted sample that was used."""
+        last_k = self.last_k
+        if (not self._chain and last_k is not None and sample.stream_id == self.stream_id
+                and 0 < sample.k - last_k <= self.settings.max_index_jump
+                and 0 < sample.stamp_ns - self.last_stamp_ns
+                <= self.settings.max_stamp_jump_ns):
+            return Admission(accepted=[sample])   # the usual case: the next sample
+        admission = self._admit(sample)
+        if not admission.accepted or sample is not admission.accepted[-1]:
+            self.refused(sample)
+        return admission
+
+    def _admit(self, sample: DecodedSample) -> Admission:
+        admission = Admission()
         if not self.locked:
             self.locked, self.stream_id = True, sample.stream_id
             admission.accepted.append(sample)
@@ -194,7 +214,8 @@ class SequenceGuard:
             gap = sample.k - base - 1 - came
             self.samples_missing += gap
             self.largest_gap = max(self.largest_gap, gap)
-        self._seen = {k for k in self._seen if k > sample.k}
+        if self._seen:
+            self._seen = {k for k in self._seen if k > sample.k}
         self._resumed_after = None
         self.locked = True
         self.stream_id = sample.stream_id

@@ -137,6 +137,8 @@ class IdentifierStage:
             out = self._identify(candidate, new_stream, admission.switched_stream)
             new_stream = new_stream and not out.accepted
             outputs.append(out)
+        if len(outputs) == 1:
+            return outputs[0]
         return replace(outputs[-1], released=tuple(outputs[:-1]))
 
     def _identify(self, sample: DecodedSample, new_stream: bool,
@@ -151,6 +153,7 @@ class IdentifierStage:
                            sample.vector(self.input_names), sample.vector(self.output_names),
                            t_s=sample.stamp_ns * 1e-9)
         if not result.accepted:
+            self.guard.refused(sample)
             return self._reject(sample, result.reason, result.detail)
         self.k_offset = offset
         self.guard.commit(sample)
