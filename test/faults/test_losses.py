@@ -5,8 +5,6 @@ A burst that overruns a keep-last publisher loses samples: every one is counted 
 and every model and forecast is accounted for (forecast, dropped per reason, or waiting).
 """
 
-import time
-
 from diagnostic_msgs.msg import DiagnosticStatus
 from lpv_ident.ros.sample_codec import DecodedSample
 from lpv_ident.ros.sequence_guard import GuardSettings
@@ -21,16 +19,26 @@ from sensor_msgs.msg import JointState
 BURST = 4000
 
 
-def settled(s, quiet_s: float = 2.5):
-    """Return a condition true once neither node's diagnostics changed for ``quiet_s``."""
-    state = {'seen': None, 'since': time.monotonic()}
+def settled(s, reports: int = 3):
+    """
+    Return a condition true once both nodes sent ``reports`` more diagnostics, all the same.
+
+    Counting reports (not seconds) keeps a node that is merely slow to report, busy with the
+    burst, from looking settled.
+    """
+    state = {'seen': None, 'counts': None}
+
+    def counts():
+        return tuple(sum(1 for a in s.diagnostics if a.status[0].name.endswith(node))
+                     for node in ('identifier', 'predictor'))
 
     def condition():
         now = (s.diagnostics_of('identifier'), s.diagnostics_of('predictor'))
-        if now != state['seen']:
-            state['seen'], state['since'] = now, time.monotonic()
-        return now[0] is not None and now[1] is not None and (
-            time.monotonic() - state['since'] > quiet_s)
+        if now != state['seen'] or state['counts'] is None:
+            state['seen'], state['counts'] = now, counts()
+            return False
+        return now[0] is not None and now[1] is not None and all(
+            c >= c0 + reports for c, c0 in zip(counts(), state['counts']))
     return condition
 
 
