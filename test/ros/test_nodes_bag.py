@@ -27,6 +27,10 @@ def test_record_then_replay_reproduces_the_live_models(tmp_path, storage):
                            what='recorder on /model')
         s.probe.spin_until(lambda: node.count_subscribers('/forecast_error') >= 2,
                            what='recorder on /forecast_error')
+        # forecast_error is volatile: what the predictor sends before the recorder's reader
+        # has matched its writer never reaches the bag. Wait for the match itself.
+        s.probe.spin_until(lambda: (s.diagnostics_of('recorder') or {}).get(
+            'matched./forecast_error') == '1', what='the recorder matched on /forecast_error')
         rows = engine_like_rows(250, seed=8)
         s.publish(sample_message(k, row, stream_id=5) for k, row in enumerate(rows))
         s.probe.spin_until(lambda: len(s.models) == 249, what='all models')

@@ -164,6 +164,9 @@ class RecorderNode(Node):
         """Publish the bag path and the number of messages stored per topic."""
         values = {'bag_path': str(self.bag_path)}
         values.update({f'count.{t}': n for t, n in self.writer.counts.items()})
+        # Publishers matched per topic: a volatile topic loses what comes before the match.
+        values.update({f'matched.{t}': sub.get_publisher_count()
+                       for t, sub in self.subscriptions_by_topic.items()})
         missing = [t for t in self.wanted
                    if t not in self.subscriptions_by_topic and t not in self.skipped]
         values['waiting_for'] = ' '.join(missing)
