@@ -55,6 +55,8 @@ MODULES = {'engine_simulator': 'lpv_ident.ros.nodes.engine_simulator_node',
 ENCLAVE_ROOT = '/lpv_ident'
 MONITOR_ENCLAVE = f'{ENCLAVE_ROOT}/suite_monitor'
 SINGLE_PROCESS_ENCLAVE = f'{ENCLAVE_ROOT}/run_pipeline'
+#: Longest the runner waits, once the nodes are done, for the recorder to store the rest (s).
+RECORDER_CATCH_UP_S = 15.0
 #: Largest ROS_DOMAIN_ID whose ports Fast DDS can compute (the default port mapping).
 MAX_DOMAIN_ID = 232
 BASE_FILES = {'engine_simulator': ('engine_simulator.yaml', 'engine_simulator_node.yaml'),
@@ -167,6 +169,22 @@ class Monitor(Node):
                 and self.count('predictor', 'errors_scored') >= forecasts - self.horizon):
             return True
         return time.monotonic() - self.progress_at > self.SETTLE_S
+
+    #: What the recorder must have stored of each topic: (node, counter) of its producer.
+    RECORDED_FROM = {'sample': ('engine_simulator', 'samples_published'),
+                     'model': ('identifier', 'models'), 'forecast': ('predictor', 'forecasts'),
+                     'forecast_error': ('predictor', 'errors_scored')}
+
+    def recorder_caught_up(self) -> bool:
+        """Return whether the recorder stored as many messages as were published, per topic."""
+        recorder = self.diagnostics.get('recorder')
+        if recorder is None:
+            return False
+        for topic, (node, key) in self.RECORDED_FROM.items():
+            stored = recorder.get('count.' + self.resolve_topic_name(topic))
+            if stored is not None and int(stored) < self.count(node, key):
+                return False
+        return True
 
     def all_received(self) -> bool:
         """Return whether this monitor has every error the predictor reports as scored."""
@@ -579,10 +597,9 @@ def _run(args, workdir: Path, interrupted: List[int]) -> int:
                 settled_since = settled_since or now
                 if not suite.monitor.all_received() and now - settled_since < 5:
                     continue
-                stored = suite.monitor.count('recorder', 'count.' +
-                                             suite.monitor.resolve_topic_name('sample'))
-                total = suite.monitor.count('engine_simulator', 'samples_total')
-                if not args.bag or stored == total or now - settled_since > 5:
+                # The recorder loses what it has not taken when it is stopped: wait for it.
+                if not args.bag or suite.monitor.recorder_caught_up() or (
+                        now - settled_since > RECORDER_CATCH_UP_S):
                     break
             if now - start > args.timeout:
                 problem = f'timeout after {args.timeout:g} s'
