@@ -4,10 +4,10 @@ from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import bag, replay
 from lpv_ident.ros.stages import IdentifierStage
+from node_suite import sample_message, Suite
 import numpy as np
 import pytest
 from ros_helpers import engine_like_rows, NodeProcess
-from test_nodes_identifier import sample_message, Suite
 import yaml
 
 pytestmark = pytest.mark.ros
@@ -27,6 +27,10 @@ def test_record_then_replay_reproduces_the_live_models(tmp_path, storage):
                            what='recorder on /model')
         s.probe.spin_until(lambda: node.count_subscribers('/forecast_error') >= 2,
                            what='recorder on /forecast_error')
+        # forecast_error is volatile: what the predictor sends before the recorder's reader
+        # has matched its writer never reaches the bag. Wait for the match itself.
+        s.probe.spin_until(lambda: (s.diagnostics_of('recorder') or {}).get(
+            'matched./forecast_error') == '1', what='the recorder matched on /forecast_error')
         rows = engine_like_rows(250, seed=8)
         s.publish(sample_message(k, row, stream_id=5) for k, row in enumerate(rows))
         s.probe.spin_until(lambda: len(s.models) == 250, what='all models')
@@ -37,7 +41,12 @@ def test_record_then_replay_reproduces_the_live_models(tmp_path, storage):
         def stored():
             diag = s.diagnostics_of('recorder')
             return diag is not None and all(diag.get(k) == v for k, v in expected.items())
-        s.probe.spin_until(stored, what=f'recorder counts {expected}')
+        try:
+            s.probe.spin_until(stored, what=f'recorder counts {expected}')
+        except AssertionError as exc:
+            raise AssertionError(f'{exc}; last recorder diagnostics '
+                                 f'{s.diagnostics_of("recorder")}; output:\n'
+                                 f'{recorder.output}') from exc
         assert recorder.stop() == 0, recorder.output
         assert 'closed' in recorder.output
     finally:
@@ -77,11 +86,12 @@ def test_replay_command_line_reports_identity(tmp_path, capsys):
                 name=list(live.name), position=np.asarray(live.position),
                 velocity=np.zeros(0), effort=np.zeros(0))
             writer.write('/engine1/sample', k, bag.serialize(msg, replay.JOINT_STATE))
-    assert replay.main([str(path), '--params-file', '']) == 0
+    # The replay runs, but a bag without models gives nothing to compare: status 1.
+    assert replay.main([str(path), '--params-file', '']) == 1
     out = capsys.readouterr().out
     assert 'replayed 80 samples from /engine1/sample' in out
     assert '80 models' in out
-    assert 'no recorded models' in out
+    assert 'no recorded models' in out and 'nothing was compared' in out
 
 
 def test_recorder_refuses_an_existing_bag_path(tmp_path):
