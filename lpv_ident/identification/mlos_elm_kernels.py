@@ -24,6 +24,14 @@ OUTCOME_NONE, OUTCOME_KEPT, OUTCOME_UPDATED, OUTCOME_DISCARDED, OUTCOME_INITIALI
 
 
 @njit(cache=True)
+def split_consts(consts, n_hidden, n_sig):
+    """Return the views (W, b, group_of_node, center, half_span) of a kernel's ``consts``."""
+    return (consts[:n_hidden], consts[n_hidden:2 * n_hidden], consts[2 * n_hidden:3 * n_hidden],
+            consts[3 * n_hidden:3 * n_hidden + n_sig],
+            consts[3 * n_hidden + n_sig:3 * n_hidden + 2 * n_sig])
+
+
+@njit(cache=True)
 def sample_step(x, u, y, consts, settings, weights, weights_prior, memory, train):
     """
     Validate, normalize, train on the pair (k-1 -> k) and read the model off, for one sample.
@@ -37,11 +45,7 @@ def sample_step(x, u, y, consts, settings, weights, weights_prior, memory, train
     n_reg, n_out = n_x + n_u, n_x + n_y
     n_sig = n_reg + n_y
     n_hidden = weights.shape[0]
-    w_in = consts[:n_hidden]
-    b_in = consts[n_hidden:2 * n_hidden]
-    group = consts[2 * n_hidden:3 * n_hidden]
-    center = consts[3 * n_hidden:3 * n_hidden + n_sig]
-    half = consts[3 * n_hidden + n_sig:3 * n_hidden + 2 * n_sig]
+    w_in, b_in, group, center, half = split_consts(consts, n_hidden, n_sig)
     alpha_index = int(settings[0])
     out = np.zeros(HEADER + 3 * n_out + n_x * n_x + n_x * n_u + n_out * n_x + n_out * n_u)
     raw = np.empty(n_sig)

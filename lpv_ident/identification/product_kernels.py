@@ -39,6 +39,7 @@ running a-priori error (n_out, percent).
 
 import math
 
+from lpv_ident.identification.mlos_elm_kernels import split_consts
 from numba import njit
 import numpy as np
 
@@ -324,11 +325,7 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
     n_x, n_u, n_y = x.size, u.size, y.size
     n_reg, n_out, n_sig = n_x + n_u, n_x + n_y, n_x + n_u + n_y
     n_hidden = weights.shape[0]
-    w_in = consts[:n_hidden]
-    b_in = consts[n_hidden:2 * n_hidden]
-    group = consts[2 * n_hidden:3 * n_hidden]
-    center = consts[3 * n_hidden:3 * n_hidden + n_sig]
-    half = consts[3 * n_hidden + n_sig:3 * n_hidden + 2 * n_sig]
+    w_in, b_in, group, center, half = split_consts(consts, n_hidden, n_sig)
     alpha_index = int(settings[S_ALPHA])
     o_zf, o_yf, o_raw, o_zr, o_filt, o_hist, o_sq, o_stuck, o_sref = (
         offsets[0], offsets[1], offsets[2], offsets[3], offsets[4], offsets[5], offsets[7],
