@@ -92,7 +92,11 @@ def test_two_interleaved_sources_cannot_take_the_lock_from_each_other(tmp_path):
         s.probe.wait_subscribers(intruder, 2)
         rows = engine_like_rows(120, seed=29)
         other = engine_like_rows(120, seed=30)
-        for k in range(120):
+        # stream 7 holds the lock first (the two publishers' first samples could otherwise
+        # arrive in either order), then the intruder interleaves every sample
+        s.publish(sample_message(k, rows[k], stream_id=7) for k in range(5))
+        s.probe.spin_until(lambda: len(s.models) == 5, what='stream 7 locked')
+        for k in range(5, 120):
             s.sample_pub.publish(sample_message(k, rows[k], stream_id=7))
             s.probe.executor.spin_once(timeout_sec=0.002)
             intruder.publish(sample_message(500 + k, other[k], stream_id=8))
@@ -106,7 +110,7 @@ def test_two_interleaved_sources_cannot_take_the_lock_from_each_other(tmp_path):
 
         def intruder_accounted(node, rejected_key, held_key):
             diag = s.diagnostics_of(node) or {}
-            return int(diag.get(rejected_key, 0)) + int(diag.get(held_key, 0)) == 120
+            return int(diag.get(rejected_key, 0)) + int(diag.get(held_key, 0)) == 115
         # Every sample of stream 8 rejected (its latest may still be held as a candidate).
         s.probe.spin_until(lambda: intruder_accounted('identifier', 'rejected.other_stream',
                                                       'held'), what='the intruder rejected')
@@ -116,7 +120,7 @@ def test_two_interleaved_sources_cannot_take_the_lock_from_each_other(tmp_path):
         assert diag['trained_pairs'] == str(trained) and diag['rejected_total'] == diag[
             'rejected.other_stream']
         s.probe.spin_until(lambda: int((s.diagnostics_of('predictor') or {}).get(
-            'loss.samples_rejected.other_stream', 0)) >= 119, what='the predictor too')
+            'loss.samples_rejected.other_stream', 0)) >= 114, what='the predictor too')
         assert s.diagnostics_of('predictor')['stream_resets'] == '0'
         s.probe.spin_until(lambda: any(level == DiagnosticStatus.ERROR and 'two sources' in text
                                        for level, text in levels_of(s, 'identifier')),
