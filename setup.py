@@ -7,17 +7,19 @@ from setuptools import find_packages, setup
 PACKAGE = 'lpv_ident'
 
 # Executables installed into lib/lpv_ident (setup.cfg), so that `ros2 run lpv_ident <name>` works.
+# They all go through lpv_ident.utils.entry_points, which sets the numba cache directory and
+# takes over Ctrl-C before the heavy imports.
 CONSOLE_SCRIPTS = [
-    'engine_simulator = lpv_ident.ros.nodes.engine_simulator_node:main',
-    'identifier = lpv_ident.ros.nodes.identifier_node:main',
-    'predictor = lpv_ident.ros.nodes.predictor_node:main',
-    'recorder = lpv_ident.ros.nodes.recorder_node:main',
-    'mpc_controller = lpv_ident.ros.nodes.mpc_controller_node:main',
-    'run_pipeline = lpv_ident.ros.runner:main',
-    'replay_bag = lpv_ident.ros.replay:main',
-    'identify_offline = lpv_ident.evaluation.offline:main',
-    'evaluate = lpv_ident.evaluation.cli:main',
-    'train_mpc_identifier = lpv_ident.ros.mpc_training:main',
+    'engine_simulator = lpv_ident.utils.entry_points:engine_simulator',
+    'identifier = lpv_ident.utils.entry_points:identifier',
+    'predictor = lpv_ident.utils.entry_points:predictor',
+    'recorder = lpv_ident.utils.entry_points:recorder',
+    'mpc_controller = lpv_ident.utils.entry_points:mpc_controller',
+    'run_pipeline = lpv_ident.utils.entry_points:run_pipeline',
+    'replay_bag = lpv_ident.utils.entry_points:replay_bag',
+    'identify_offline = lpv_ident.utils.entry_points:identify_offline',
+    'evaluate = lpv_ident.utils.entry_points:evaluate',
+    'train_mpc_identifier = lpv_ident.utils.entry_points:train_mpc_identifier',
 ]
 
 setup(
@@ -29,6 +31,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

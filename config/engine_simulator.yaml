@@ -1,5 +1,5 @@
 # Engine simulator defaults (lpv_ident.engine.simulator.SimulatorConfig); see docs/simulator.md.
-engine_simulator:
+/**/engine_simulator:
   ros__parameters:
     sample_period_s: 0.02          # output sample period, s (paper: 20 ms)
     internal_dt_s: 0.01            # integration frame, s (TM-100991 frame); divides the sample

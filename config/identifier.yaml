@@ -1,6 +1,6 @@
 # MLOS-ELM identifier parameters (ros2 run lpv_ident identifier --ros-args --params-file ...).
 # Also read by the offline tools through lpv_ident.identification.config.IdentifierConfig.from_yaml.
-identifier:
+/**/identifier:
   ros__parameters:
     # Signals: x = states, u = inputs, y = [x, outputs]; alpha = scheduling_name (paper Eq. 3).
     state_names: [ng_pct, np_pct]

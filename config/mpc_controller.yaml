@@ -1,6 +1,6 @@
 # LTV-MPC of np on the published LPV model (lpv_ident.mpc.ltv_mpc.MPCConfig + node settings).
 # ros2 run lpv_ident mpc_controller --ros-args --params-file config/mpc_controller.yaml
-mpc_controller:
+/**/mpc_controller:
   ros__parameters:
     # --- controller (MPCConfig) ---
     horizon: 20                    # prediction/control horizon N, samples

@@ -1,5 +1,5 @@
 # Recorder node parameters (ros2 run lpv_ident recorder --ros-args --params-file ...).
-recorder:
+/**/recorder:
   ros__parameters:
     # Topics to record; relative names resolve in the node's namespace.
     topics: [sample, model, forecast, forecast_error, prior_error, diagnostics]

@@ -1,6 +1,8 @@
 """Small message helpers shared by the nodes: float arrays, stamps, diagnostics."""
 
 import array
+import struct
+from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
@@ -23,12 +25,35 @@ def set_stamp(stamp, ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
 
 
-def diagnostic_array(node, values: dict, level: bytes, message: str) -> DiagnosticArray:
-    """Build a one-status DiagnosticArray named after the node's fully qualified name."""
+def diagnostic_array(node, values: dict, level: bytes, message: str,
+                     stamp_ns: Optional[int] = None) -> DiagnosticArray:
+    """
+    Build a one-status DiagnosticArray named after the node's fully qualified name.
+
+    ``stamp_ns`` is the time the report describes, on the time base of the data (the stamp of
+    the latest sample handled: simulated time); None takes the node clock's now.
+    """
     msg = DiagnosticArray()
-    msg.header.stamp = node.get_clock().now().to_msg()
+    if stamp_ns is None:
+        msg.header.stamp = node.get_clock().now().to_msg()
+    else:
+        set_stamp(msg.header.stamp, stamp_ns)
     status = DiagnosticStatus(level=level, name=node.get_fully_qualified_name(),
                               message=message, hardware_id='lpv_ident')
     status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
     msg.status = [status]
     return msg
+
+
+def header_stamp_ns(raw: bytes) -> Optional[int]:
+    """
+    Return the header stamp (ns) of a serialized message that starts with a std_msgs/Header.
+
+    Reads the CDR bytes directly (4 bytes of encapsulation, then int32 sec and uint32 nanosec
+    in the byte order the encapsulation names), so that a recorder need not deserialize.
+    """
+    if len(raw) < 12:
+        return None
+    order = '<' if raw[1] & 1 else '>'
+    sec, nanosec = struct.unpack_from(order + 'iI', raw, 4)
+    return sec * 1_000_000_000 + nanosec

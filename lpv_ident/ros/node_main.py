@@ -1,4 +1,10 @@
-"""The process around one node: executor choice and the Jazzy ``main()`` shape (:func:`run`)."""
+"""
+The process around one node (:func:`run`): start-up, executor, and a shutdown that never aborts.
+
+Exit statuses of a node process (docs/ros_interface.md): 0 after a stop signal (SIGINT,
+SIGTERM) at any moment or after the node asked to end (``exit_requested``); 2 when it cannot
+start (invalid parameter, unknown parameter, unreadable parameters file, unknown executor).
+"""
 
 import gc
 import os
@@ -6,15 +12,32 @@ import sys
 from typing import Optional, Sequence
 
 from lpv_ident.ros.parameters import ParameterError
+from lpv_ident.utils.stop_signals import Interrupted, STOP
 import rclpy
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.signals import SignalHandlerOptions
 
 #: Environment variable choosing the executor of a node process: ``events`` (default) or
 #: ``single``.
 EXECUTOR_ENV = 'LPV_IDENT_EXECUTOR'
 EXECUTORS = ('events', 'single')
-#: Longest wait of one spin_once (s): how soon a node notices ``exit_requested``.
+#: Longest wait of one spin_once (s): how soon a node notices a stop signal or exit_requested.
 SPIN_TIMEOUT_S = 0.1
+#: Exit status of a node that cannot start.
+EXIT_START_FAILED = 2
+
+
+class StartError(Exception):
+    """The node cannot start (bad arguments, file or setting); the message says why."""
+
+
+def executor_kind(kind: Optional[str] = None) -> str:
+    """Return the executor kind: ``kind``, else ``LPV_IDENT_EXECUTOR``, else ``events``."""
+    kind = kind or os.environ.get(EXECUTOR_ENV) or 'events'
+    if kind not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: must be one of {list(EXECUTORS)}')
+    return kind
 
 
 def make_executor(kind: Optional[str] = None, context=None) -> Executor:
@@ -28,10 +51,7 @@ def make_executor(kind: Optional[str] = None, context=None) -> Executor:
     has no EventsExecutor). ``kind`` defaults to the ``LPV_IDENT_EXECUTOR`` environment
     variable; an unknown name raises ValueError.
     """
-    kind = kind or os.environ.get(EXECUTOR_ENV) or 'events'
-    if kind not in EXECUTORS:
-        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: must be one of {list(EXECUTORS)}')
-    if kind == 'events':
+    if executor_kind(kind) == 'events':
         try:
             from rclpy.experimental import EventsExecutor
         except ImportError:   # rclpy older than Jazzy's 7.1.4
@@ -42,48 +62,95 @@ def make_executor(kind: Optional[str] = None, context=None) -> Executor:
     return SingleThreadedExecutor(context=context)
 
 
-def _refuse_to_start(node_class, what: str, exc: Exception) -> None:
-    """Log why the node cannot start, shut rclpy down and exit with status 2."""
-    rclpy.logging.get_logger(node_class.NODE_NAME).fatal(f'{what}: {exc}')
-    rclpy.try_shutdown()
-    sys.exit(2)
+def check_params_files(argv: Sequence[str]) -> None:
+    """Raise :class:`StartError` naming the first ``--params-file`` that cannot be read."""
+    for flag, path in zip(argv, argv[1:]):
+        if flag != '--params-file':
+            continue
+        try:
+            with open(path, 'rb'):
+                pass
+        except OSError as exc:
+            raise StartError(f'cannot read parameters file {path!r}: {exc.strerror}') from None
 
 
-def run(node_class, args: Optional[Sequence[str]] = None) -> None:
+def _init_error(exc: Exception) -> StartError:
+    """Turn rcl's argument errors (a YAML syntax error, a malformed -p) into one line."""
+    text = str(exc).split(', at /')[0].replace('\n', ' ')
+    if 'params file' in text:
+        return StartError(f'cannot parse parameters file: {text}')
+    return StartError(f'invalid ROS arguments: {text}')
+
+
+def _log(node_class, level: str, message: str) -> None:
+    getattr(rclpy.logging.get_logger(node_class.NODE_NAME), level)(message)
+
+
+def run(node_class, args: Optional[Sequence[str]] = None) -> int:
     """
-    Run one node in the Jazzy ``main()`` shape; an invalid parameter exits with status 2.
+    Run one node until a stop signal or its own end; return the process exit status.
 
-    ``rclpy.init`` (which also installs the SIGINT/SIGTERM handlers), build the node before
-    ``try``, freeze the start-up objects out of the garbage collector, spin on
-    :func:`make_executor` (the kind the node class names in ``EXECUTOR``, if
-    any, else the environment's) until shutdown (Ctrl-C, SIGTERM) or until the node
-    sets ``exit_requested``, and always destroy the node and shut down. The loop is made of
-    ``spin_once`` calls because the EventsExecutor's ``spin()`` does not return on SIGINT.
+    1. Take over SIGINT/SIGTERM (:data:`~lpv_ident.utils.stop_signals.STOP`), check the
+       parameters files and the executor setting, and run ``node_class.prepare()`` (the
+       kernel compilation, seconds on a first start) before any ROS entity exists: a signal
+       here ends the process at once, and the graph never shows a half-started node.
+    2. ``rclpy.init`` without rclpy's signal handlers (they shut the context down under the
+       running node and raise KeyboardInterrupt inside C++ callbacks, which aborts), build the
+       node, freeze the start-up objects out of the garbage collector, spin in ``spin_once``
+       steps until a stop signal arrived or the node set ``exit_requested``.
+    3. Always: remove the node from the executor, destroy it (it saves its state), shut the
+       executor and rclpy down, in that order, while the context is still valid.
     """
-    rclpy.init(args=args)
+    STOP.install()
+    argv = list(sys.argv if args is None else args)
     try:
-        executor = make_executor(getattr(node_class, 'EXECUTOR', None))
-    except ValueError as exc:
-        _refuse_to_start(node_class, 'invalid setting', exc)
+        with STOP.interruptible():
+            check_params_files(argv)
+            try:
+                kind = executor_kind(getattr(node_class, 'EXECUTOR', None))
+            except ValueError as exc:
+                raise StartError(f'invalid setting: {exc}') from None
+            prepare = getattr(node_class, 'prepare', None)
+            if prepare is not None:
+                prepare()
+    except Interrupted as stop:
+        _log(node_class, 'info', f'stopped by {stop} during start-up')
+        return 0
+    except StartError as exc:
+        _log(node_class, 'fatal', str(exc))
+        return EXIT_START_FAILED
     try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except _rclpy.RCLError as exc:   # rcl's error for bad arguments
+        _log(node_class, 'fatal', str(_init_error(exc)))
+        return EXIT_START_FAILED
+    executor = node = None
+    try:
+        executor = make_executor(kind)
         node = node_class()
-    except ParameterError as exc:
-        _refuse_to_start(node_class, 'invalid parameter', exc)
-    # A full garbage collection scans every object made at import and start-up (rclpy, numpy,
-    # numba: 10-30 ms here), a stall that queues 10-30 samples at 1 kHz. Freezing them keeps
-    # collections to the objects made while running.
-    gc.collect()
-    gc.freeze()
-    try:
+        # A full garbage collection scans every object made at import and start-up (rclpy,
+        # numpy, numba: 10-30 ms here), a stall that queues 10-30 samples at 1 kHz. Freezing
+        # them keeps collections to the objects made while running.
+        gc.collect()
+        gc.freeze()
         executor.add_node(node)
-        while rclpy.ok() and not getattr(node, 'exit_requested', False):
+        while not STOP.requested and not getattr(node, 'exit_requested', False):
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        return 0
+    except ParameterError as exc:
+        _log(node_class, 'fatal', f'invalid parameter: {exc}')
+        return EXIT_START_FAILED
     finally:
-        # Node first, executor last: shutting the executor down first crashed the recorder
-        # (SIGSEGV) now and then while it closed its bag.
+        _teardown(executor, node)
+
+
+def _teardown(executor: Optional[Executor], node) -> None:
+    # Node first, executor last: shutting the executor down first crashed the recorder
+    # (SIGSEGV) now and then while it closed its bag.
+    if executor is not None and node is not None:
         executor.remove_node(node)
+    if node is not None:
         node.destroy_node()
+    if executor is not None:
         executor.shutdown()
-        rclpy.try_shutdown()
+    rclpy.try_shutdown()

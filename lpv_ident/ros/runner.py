@@ -27,6 +27,7 @@ from lpv_ident.ros.node_main import make_executor
 from lpv_ident.ros.qos import STREAM_SUB_QOS
 from lpv_ident.ros.stages import ErrorStats
 from lpv_ident.utils.resources import config_dir
+from lpv_ident.utils.stop_signals import Interrupted, STOP
 from lpv_ident.utils.validation import InputError
 import numpy as np
 import rclpy
@@ -221,7 +222,8 @@ def overrides(args, n_consumers: int) -> dict:
         for name in ('identifier', 'predictor', 'recorder', 'mpc_controller'):
             if name in params:
                 params[name]['use_sim_time'] = True
-    return {name: {'ros__parameters': values} for name, values in params.items()}
+    # '/**/name' matches the node in any namespace (a plain 'name' key only matches '/name').
+    return {f'/**/{name}': {'ros__parameters': values} for name, values in params.items()}
 
 
 class Suite:
@@ -242,7 +244,6 @@ class Suite:
             self.env['ROS_DOMAIN_ID'] = str(args.domain_id)
         self.env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         self.processes: Dict[str, subprocess.Popen] = {}
-        self.interrupted: List[int] = []
         self.nodes: List[Node] = []
         self.context = rclpy.Context()
         domain = int(self.env.get('ROS_DOMAIN_ID', '0'))
@@ -301,7 +302,7 @@ class Suite:
     def _wait_matched(self, timeout_s: float = 120.0) -> None:
         """Spin the monitor until the identifier's and predictor's outputs reach it."""
         deadline = time.monotonic() + timeout_s
-        while not self.monitor.matched() and not self.interrupted:
+        while not self.monitor.matched() and not STOP.requested:
             problem = self.failed()
             if problem or time.monotonic() > deadline:
                 raise InputError(problem or 'identifier/predictor outputs never matched')
@@ -334,6 +335,16 @@ class Suite:
         return codes
 
 
+def bag_counts(path: Path) -> Dict[str, int]:
+    """Return the message count per topic from a closed bag's metadata.yaml ({} if absent)."""
+    try:
+        info = yaml.safe_load((path / 'metadata.yaml').read_text(encoding='utf-8'))
+    except OSError:
+        return {}
+    topics = info['rosbag2_bagfile_information']['topics_with_message_count']
+    return {t['topic_metadata']['name']: int(t['message_count']) for t in topics}
+
+
 def summary(monitor: Monitor, elapsed_s: float, codes: Dict[str, int], args) -> str:
     """Readable final report."""
     lines = ['', '=== lpv_ident suite summary ===',
@@ -355,10 +366,9 @@ def summary(monitor: Monitor, elapsed_s: float, codes: Dict[str, int], args) -> 
         lines.append(f'one-step a-priori error of the identifier (Eq. 15), '
                      f'{monitor.prior_errors.count} pairs:')
         lines.append(monitor.prior_errors.table())
-    recorder = monitor.diagnostics.get('recorder')
     if args.bag:
-        counts = {k[6:]: v for k, v in (recorder or {}).items() if k.startswith('count.')}
-        lines.append(f'bag {args.bag} ({args.storage}): {counts}')
+        counts = ', '.join(f'{topic} {n}' for topic, n in bag_counts(Path(args.bag)).items())
+        lines.append(f'bag {args.bag} ({args.storage}): {counts or "no metadata"}')
     if args.mpc:
         mpc = monitor.diagnostics.get('mpc_controller', {})
         sim = monitor.diagnostics.get('engine_simulator', {})
@@ -386,21 +396,24 @@ def trained_identifier_state(altitude_m: float) -> str:
 
 def run(args) -> int:
     """Start the suite, wait for the end of the scenario (or Ctrl-C), stop it, summarize."""
+    # A stop signal (Ctrl-C, SIGTERM) is only recorded once nodes run; the loops below notice
+    # it and stop them in order. Before that (the MPC's training flight) it ends the run.
+    STOP.install()
     if args.mpc and not args.identifier_state:
-        args.identifier_state = trained_identifier_state(args.altitude)
+        try:
+            with STOP.interruptible():
+                args.identifier_state = trained_identifier_state(args.altitude)
+        except Interrupted:
+            print('stopped by signal before the suite started', flush=True)
+            return 0
     suite = Suite(args)
-    interrupted = suite.interrupted
-
-    def on_signal(signum, _frame):
-        interrupted.append(signum)
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     start = time.monotonic()
     next_status = start + args.status_period
     problem = None
     try:
         suite.start()
         settled_since = None
-        while not interrupted:
+        while not STOP.requested:
             suite.executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             if not args.quiet and now >= next_status:
@@ -424,11 +437,9 @@ def run(args) -> int:
                 break
     finally:
         codes = suite.stop()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     elapsed = time.monotonic() - start
     print(summary(suite.monitor, elapsed, codes, args), flush=True)
-    if interrupted:
+    if STOP.requested:
         print('stopped by signal; every node was shut down cleanly', flush=True)
         return 0 if all(c == 0 for c in codes.values()) else 1
     if problem:

@@ -15,7 +15,8 @@ import sys
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-SOURCE_ITEMS = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'lpv_ident', 'config')
+SOURCE_ITEMS = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'lpv_ident', 'config',
+                'launch')
 
 
 def console_scripts() -> list:

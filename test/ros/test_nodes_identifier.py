@@ -206,14 +206,14 @@ def test_identifier_restart_from_saved_state_continues_the_model_sequence(suite,
             np.testing.assert_array_equal(getattr(model, name),
                                           getattr(models_ref[model.k], name))
     assert 'restored' in s.identifier.output
-    # The samples kept by the transient-local publisher reached the restored identifier too:
-    # they are older than its state and were rejected, not re-learned.
+    # The sample stream is volatile: the restored identifier sees only the samples published
+    # after it subscribed, none of the 100 it had learned before.
 
     def counted():
         diag = s.diagnostics_of('identifier')
         return (diag is not None and diag['models'] == '100'
-                and diag['rejected.duplicate'] == '1' and diag['rejected.out_of_order'] == '99')
-    s.probe.spin_until(counted, what='100 new models, the 100 kept samples rejected')
+                and diag['messages'] == '100' and diag['rejected_total'] == '0')
+    s.probe.spin_until(counted, what='100 new models from the 100 new samples')
 
 
 def test_late_joining_predictor_gets_the_latest_model_at_once(suite):
@@ -231,14 +231,15 @@ def test_late_joining_predictor_gets_the_latest_model_at_once(suite):
 
     def predictor_has_models():
         diag = s.diagnostics_of('predictor')
-        return diag is not None and diag['models'] == '49' and diag['forecasts'] == '49'
+        return diag is not None and diag['models'] == '49' and diag['forecasts'] == '0'
     s.probe.spin_until(predictor_has_models, what='the late predictor holding the 49 models')
     s.probe.wait_subscribers(s.sample_pub, 2)
     s.probe.wait_matched('forecast_error')
     s.publish(sample_message(k, row) for k, row in enumerate(rows[50:], start=50))
-    # The late predictor also got the kept samples (transient local): it scores k = 1..84.
-    s.probe.spin_until(lambda: len(s.errors) == 90 - 1 - HORIZON, what='forecast errors')
-    assert sorted(int(e.position[0]) for e in s.errors) == list(range(1, 90 - HORIZON))
+    # Samples are a volatile stream: the late predictor pairs the samples from k = 50 on with
+    # their models and scores the forecasts made at k = 50..84.
+    s.probe.spin_until(lambda: len(s.errors) == 90 - 50 - HORIZON, what='forecast errors')
+    assert sorted(int(e.position[0]) for e in s.errors) == list(range(50, 90 - HORIZON))
     s.probe.spin_until(lambda: len(late) == 89, what='the later models, once each')
     assert [model_codec.decode_model(m).k for m in late] == list(range(1, 90))
 

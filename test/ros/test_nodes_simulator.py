@@ -24,7 +24,7 @@ def simulator(s, duration_s, subscribers):
 def test_full_pipeline_every_sample_a_model_every_model_a_forecast(tmp_path):
     s = Suite(tmp_path)
     try:
-        samples = s.probe.collect(JointState, 'sample', sample_sub_qos('transient_local'))
+        samples = s.probe.collect(JointState, 'sample', sample_sub_qos())
         s.wait_ready(1)   # the probe's own sample publisher is matched by both nodes too
         sim = simulator(s, 4.0, 3)
         s.probe.spin_until(lambda: len(samples) == 201, what='201 samples', timeout=60)
@@ -152,7 +152,7 @@ def test_simulator_mode_changes_at_run_time_through_the_parameter_service(tmp_pa
         refused = set_parameter(string_parameter('mode', 'fast'))
         assert not refused.successful and 'fast' in refused.reason
         fixed = set_parameter(string_parameter('scenario', 'hover'))
-        assert not fixed.successful and 'fixed at start' in fixed.reason
+        assert not fixed.successful and 'read-only' in fixed.reason
 
         def mode_is(mode):
             diag = s.diagnostics_of('engine_simulator')

@@ -16,20 +16,22 @@ Parameters: every field of SimulatorConfig
 (``config/engine_simulator.yaml``) plus the node's own (``config/engine_simulator_node.yaml``).
 """
 
-from dataclasses import fields
 import os
+import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lpv_ident.engine.simulator import (EngineSimulator, SIGNALS, SimulationError,
                                         SimulatorConfig)
+from lpv_ident.ros.config_parameters import SIMULATOR_FIELDS
 from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp
 from lpv_ident.ros.node_main import run
-from lpv_ident.ros.parameters import declare, non_negative, ParameterError, positive
-from lpv_ident.ros.qos import PLOT_QOS, SAMPLE_PUB_QOS
+from lpv_ident.ros.parameters import (config_specs, diagnostics_period_spec, NodeParameters,
+                                      ParameterError, Spec)
+from lpv_ident.ros.qos import PLOT_QOS, sample_pub_qos
 from lpv_ident.ros.sample_codec import encode_sample, seconds_to_ns
+from lpv_ident.utils.stop_signals import STOP
 from lpv_ident.utils.validation import InputError
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -39,6 +41,29 @@ from std_msgs.msg import Float64
 
 EXTRA = ('altitude_m', 'speed_mps', 'load_kw')
 MAX_BURST = 20
+#: Longest wait for the consumers to acknowledge the last samples before exit_when_done ends.
+ACK_TIMEOUT_S = 10.0
+#: The node's own parameters (config/engine_simulator_node.yaml); every SimulatorConfig field
+#: is one too (config/engine_simulator.yaml), read-only except mode.
+NODE_SPECS = (
+    Spec('speed_up', 1.0, 'Simulated seconds per wall-clock second (1 = real time).',
+         above=0.0, high=1000.0, live=True),
+    Spec('publish_clock', False, 'Publish /clock with the simulated time (for use_sim_time '
+         'in the other nodes).'),
+    Spec('publish_signals', True, 'Also publish each engine signal on signals/<name> '
+         '(std_msgs/Float64, for plotting).'),
+    Spec('sample_durability', 'volatile', 'Durability the sample publisher offers: volatile '
+         '(a late joiner gets the stream from the current sample on) or transient_local '
+         '(it also keeps the last 1000 samples for late joiners).',
+         choices=('volatile', 'transient_local')),
+    Spec('wait_for_subscribers', 0, 'Start the flight only when this many subscriptions '
+         'match the sample topic (they then get every sample from k = 0).', low=0, high=1000),
+    Spec('exit_when_done', False, 'Exit (status 0) once the scenario or duration_s ends and '
+         'the consumers have acknowledged every sample.', live=True),
+    Spec('fuel_command_timeout_s', 0.5, 'External mode: simulated seconds without a '
+         'fuel_command before the governor takes over.', above=0.0, high=3600.0, live=True),
+    diagnostics_period_spec(),
+)
 
 
 class EngineSimulatorNode(Node):
@@ -48,25 +73,16 @@ class EngineSimulatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        self.config = self._declare_config()
-        self.speed_up = float(declare(self, 'speed_up', 1.0,
-                                      'Simulated seconds per wall-clock second', positive,
-                                      dynamic=True))
-        self.publish_clock = declare(self, 'publish_clock', False,
-                                     'Publish /clock with the simulated time')
-        self.publish_signals = declare(self, 'publish_signals', True,
-                                       'Publish each signal on signals/<name> (Float64)')
-        self.wait_for_subscribers = declare(
-            self, 'wait_for_subscribers', 0,
-            'Start only when this many subscriptions match the sample topic', non_negative)
-        self.exit_when_done = declare(self, 'exit_when_done', False,
-                                      'Exit (status 0) once the scenario or duration_s ends')
-        self.command_timeout_s = float(declare(
-            self, 'fuel_command_timeout_s', 0.5,
-            'External mode: simulated seconds without fuel_command before the governor '
-            'takes over', positive, dynamic=True))
-        period = declare(self, 'diagnostics_period_s', 1.0,
-                         'Period of the diagnostics message (s)', positive, dynamic=True)
+        self.params = NodeParameters(self, NODE_SPECS + tuple(config_specs(
+            SimulatorConfig, SIMULATOR_FIELDS, live=('mode',))))
+        self.config = self.params.config(SimulatorConfig)
+        values = self.params.values
+        self.speed_up = values['speed_up']
+        self.publish_clock = values['publish_clock']
+        self.publish_signals = values['publish_signals']
+        self.wait_for_subscribers = values['wait_for_subscribers']
+        self.exit_when_done = values['exit_when_done']
+        self.command_timeout_s = values['fuel_command_timeout_s']
         try:
             self.sim = EngineSimulator(self.config)
         except InputError as exc:
@@ -75,7 +91,8 @@ class EngineSimulatorNode(Node):
         duration = cfg.duration_s or (self.sim.scenario.end_s - self.sim.t_s)
         self.n_total = int(round(duration / cfg.sample_period_s)) + 1
         self.stream_id = int.from_bytes(os.urandom(4), 'little') & 0x7FFFFFFF
-        self.sample_pub = self.create_publisher(JointState, 'sample', SAMPLE_PUB_QOS)
+        self.sample_pub = self.create_publisher(JointState, 'sample',
+                                                sample_pub_qos(values['sample_durability']))
         self.signal_pubs = {}
         if self.publish_signals:
             self.signal_pubs = {name: self.create_publisher(Float64, f'signals/{name}', PLOT_QOS)
@@ -84,53 +101,49 @@ class EngineSimulatorNode(Node):
             self.publish_clock) else None
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
         self.command_sub = self.create_subscription(Float64, 'fuel_command', self.on_command, 10)
-        self.add_on_set_parameters_callback(self.on_parameters)
         self.n_published = 0
         self.last_command_k = None
         self.fallbacks = 0
         self.last_error = ''
         self.started_at = None
+        #: Pacing origin (monotonic time, samples due then); moved when speed_up changes.
+        self._pace = (0.0, 0)
         self.done = False
-        #: Read by :func:`lpv_ident.ros.nodes.run`: leave the spin loop and exit with status 0.
+        #: Read by :func:`lpv_ident.ros.node_main.run`: leave the spin loop and exit (status 0).
         self.exit_requested = False
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._sample_msg, self._sample_names = JointState(), None
         self._clock_msg, self._signal_msg = ClockMsg(), Float64()
-        self.tick_timer = self.create_timer(min(cfg.sample_period_s / self.speed_up, 0.1),
-                                            self.tick, clock=self._steady)
-        self.diag_timer = self.create_timer(float(period), self.publish_diagnostics,
-                                            clock=self._steady)
+        self.tick_timer = self.create_timer(self._tick_period_s(), self.tick, clock=self._steady)
+        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
+                                            self.publish_diagnostics, clock=self._steady)
+        self.params.watch({'mode': self.sim.set_mode, 'speed_up': self._set_speed_up,
+                           'exit_when_done': self._set_exit_when_done,
+                           'fuel_command_timeout_s': self._set_command_timeout,
+                           'diagnostics_period_s': self._set_diagnostics_period})
         self.get_logger().info(
             f'scenario {cfg.scenario} at {cfg.altitude_m:g} m, {self.n_total} samples of '
             f'{cfg.sample_period_s:g} s at {self.speed_up:g}x real time, stream {self.stream_id}')
 
-    def _declare_config(self) -> SimulatorConfig:
-        defaults = SimulatorConfig()
-        values = {}
-        for field in fields(SimulatorConfig):
-            default = getattr(defaults, field.name)
-            values[field.name] = declare(
-                self, field.name, list(default) if isinstance(default, tuple) else default,
-                f'Engine simulator setting {field.name} (SimulatorConfig)', dynamic=True)
-        try:
-            return SimulatorConfig.from_dict(
-                {k: list(v) if not isinstance(v, (str, int, float, bool)) else v
-                 for k, v in values.items()})
-        except (InputError, TypeError) as exc:
-            raise ParameterError(f'engine_simulator parameters: {exc}') from exc
+    def _tick_period_s(self) -> float:
+        return min(self.config.sample_period_s / self.speed_up, 0.1)
 
-    def on_parameters(self, params) -> SetParametersResult:
-        """Allow switching ``mode`` at run time (bumpless, by the simulator)."""
-        for param in params:
-            if param.name == 'mode':
-                try:
-                    self.sim.set_mode(param.value)
-                except InputError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-            elif param.name in {f.name for f in fields(SimulatorConfig)}:
-                return SetParametersResult(successful=False,
-                                           reason=f'{param.name} is fixed at start')
-        return SetParametersResult(successful=True)
+    def _set_speed_up(self, value: float) -> None:
+        if self.started_at is not None:
+            self._pace = (time.monotonic(), self.n_published)
+        self.speed_up = value
+        self.tick_timer.timer_period_ns = int(self._tick_period_s() * 1e9)
+
+    def _set_exit_when_done(self, value: bool) -> None:
+        self.exit_when_done = value
+        if value and self.done:
+            self._exit_after_acks()
+
+    def _set_command_timeout(self, value: float) -> None:
+        self.command_timeout_s = value
+
+    def _set_diagnostics_period(self, value: float) -> None:
+        self.diag_timer.timer_period_ns = int(value * 1e9)
 
     def on_command(self, msg: Float64) -> None:
         """External fuel flow command (kg/s)."""
@@ -150,9 +163,12 @@ class EngineSimulatorNode(Node):
             if self.sample_pub.get_subscription_count() < self.wait_for_subscribers:
                 return
             self.started_at = time.monotonic()
+            self._pace = (self.started_at, 1)
             self._publish(self.sim.current)
-        elapsed = time.monotonic() - self.started_at
-        due = min(self.n_total, 1 + int(elapsed * self.speed_up / self.config.sample_period_s))
+        origin_s, origin_n = self._pace
+        elapsed = time.monotonic() - origin_s
+        due = min(self.n_total,
+                  origin_n + int(elapsed * self.speed_up / self.config.sample_period_s))
         for _ in range(min(due - self.n_published, MAX_BURST)):
             self._check_command_timeout()
             try:
@@ -204,9 +220,16 @@ class EngineSimulatorNode(Node):
         self.tick_timer.cancel()
         self.get_logger().info(f'done: {self.n_published} samples published')
         if self.exit_when_done:
-            acked = self.sample_pub.wait_for_all_acked(Duration(seconds=10))
-            self.get_logger().info(f'exiting; all samples acknowledged: {acked}')
-            self.exit_requested = True
+            self._exit_after_acks()
+
+    def _exit_after_acks(self) -> None:
+        """Wait (in short steps, so that a stop signal is noticed) for the acks, then exit."""
+        deadline = time.monotonic() + ACK_TIMEOUT_S
+        acked = False
+        while not acked and not STOP.requested and time.monotonic() < deadline:
+            acked = self.sample_pub.wait_for_all_acked(Duration(seconds=0.1))
+        self.get_logger().info(f'exiting; all samples acknowledged: {acked}')
+        self.exit_requested = True
 
     def publish_diagnostics(self) -> None:
         """Publish progress, mode, fallbacks and events."""
@@ -221,13 +244,14 @@ class EngineSimulatorNode(Node):
             message = f'waiting for {self.wait_for_subscribers} sample subscriber(s)'
         else:
             message = 'done' if self.done else 'running'
-        self.diag_pub.publish(diagnostic_array(self, values, level, message))
+        self.diag_pub.publish(diagnostic_array(self, values, level, message,
+                                               seconds_to_ns(sim.t_s)))
 
 
-def main(args=None):
-    """Entry point: ``ros2 run lpv_ident engine_simulator``."""
-    run(EngineSimulatorNode, args)
+def main(args=None) -> int:
+    """Entry point: ``ros2 run lpv_ident engine_simulator``; returns the exit status."""
+    return run(EngineSimulatorNode, args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -9,17 +9,19 @@ Subscribes ``sample`` (sensor_msgs/JointState); publishes ``model`` (std_msgs/Fl
 node's own (``config/identifier_node.yaml``).
 """
 
-from dataclasses import fields, replace
+from dataclasses import replace
 from pathlib import Path
+import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
+from lpv_ident.ros.config_parameters import IDENTIFIER_FIELDS
 from lpv_ident.ros.messages import diagnostic_array, float_array, stamp_ns
 from lpv_ident.ros.model_codec import encode_model
 from lpv_ident.ros.node_main import run
-from lpv_ident.ros.parameters import (declare, declare_sample_durability, non_negative,
-                                      ParameterError, positive)
+from lpv_ident.ros.parameters import (config_specs, diagnostics_period_spec, NodeParameters,
+                                      ParameterError, sample_durability_spec, Spec)
 from lpv_ident.ros.qos import model_pub_qos, sample_sub_qos, STREAM_QOS
 from lpv_ident.ros.sample_codec import SAMPLE_INDEX
 from lpv_ident.ros.stages import IdentifierStage
@@ -28,32 +30,43 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+#: The node's own parameters (config/identifier_node.yaml); every IdentifierConfig field is one
+#: too (config/identifier.yaml), read-only.
+NODE_SPECS = (
+    Spec('state_file', '', 'Identifier state file (.npz), saved on exit and every save_every '
+         'samples, restored at start when load_state; empty = no persistence.'),
+    Spec('load_state', True, 'Restore state_file at start when it exists.'),
+    Spec('save_every', 0, 'Also save the state every this many accepted samples '
+         '(0 = on exit only).', low=0, high=10**9, live=True),
+    Spec('model_history_depth', 1000, 'Models the transient-local model publisher keeps for '
+         'late joiners (1 = the latest only).', low=1, high=100000),
+    Spec('publish_prior_error', True, 'Publish the Eq. 15 a-priori error (%) of every '
+         'training pair on prior_error.', live=True),
+    sample_durability_spec(),
+    diagnostics_period_spec(),
+)
+
 
 class IdentifierNode(Node):
     """Run MLOS-ELM on every sample and publish the LPV model of every sample k."""
 
     NODE_NAME = 'identifier'
 
+    @staticmethod
+    def prepare() -> None:
+        """Compile (or load from numba's cache) the core's kernels before the node exists."""
+        IdentifierStage(MLOSELM(IdentifierConfig())).warm_up()
+
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        config = self._declare_config()
-        self.state_file = declare(self, 'state_file', '',
-                                  'Identifier state file (.npz); empty = no persistence')
-        load_state = declare(self, 'load_state', True,
-                             'Restore state_file at start when it exists')
-        self.save_every = declare(self, 'save_every', 0,
-                                  'Save the state every this many samples (0 = on exit only)',
-                                  non_negative)
-        durability = declare_sample_durability(self)
-        history_depth = declare(self, 'model_history_depth', 1000,
-                                'Models kept for late joiners (transient local history)',
-                                lambda v: None if isinstance(v, int) and 1 <= v <= 100000
-                                else 'must be an integer in [1, 100000]')
-        period = declare(self, 'diagnostics_period_s', 1.0,
-                         'Period of the diagnostics message (s)', positive, dynamic=True)
-        self.publish_prior = declare(self, 'publish_prior_error', True,
-                                     'Publish the a-priori error of every training pair')
-        if self.state_file and load_state and Path(self.state_file).is_file():
+        self.params = NodeParameters(self, NODE_SPECS + tuple(
+            config_specs(IdentifierConfig, IDENTIFIER_FIELDS)))
+        config = self.params.config(IdentifierConfig)
+        values = self.params.values
+        self.state_file = values['state_file']
+        self.save_every = values['save_every']
+        self.publish_prior = values['publish_prior_error']
+        if self.state_file and values['load_state'] and Path(self.state_file).is_file():
             try:
                 self.stage = IdentifierStage.load(self.state_file)
             except (InputError, OSError, KeyError, ValueError) as exc:
@@ -68,41 +81,44 @@ class IdentifierNode(Node):
             self.stage = IdentifierStage(MLOSELM(config))
         self.stage.warm_up()
         self.model_pub = self.create_publisher(Float64MultiArray, 'model',
-                                               model_pub_qos(history_depth))
+                                               model_pub_qos(values['model_history_depth']))
         self.prior_pub = self.create_publisher(JointState, 'prior_error', STREAM_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
         self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample,
-                                                   sample_sub_qos(durability))
-        self.diag_timer = self.create_timer(float(period), self.publish_diagnostics)
+                                                   sample_sub_qos(values['sample_durability']))
+        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
+                                            self.publish_diagnostics)
         self._model_msg, self._layout = Float64MultiArray(), None
         self._rejected_seen = 0
         self._since_save = 0
+        self._last_stamp_ns = 0
         restored = self.stage.identifier.model
         if restored is not None:
             # Offer the restored latest model to late joiners at once (transient local).
             k = restored.k - self.stage.k_offset
             self.model_pub.publish(self._model_message(replace(restored, k=k)))
+            self._last_stamp_ns = int(round(restored.t_s * 1e9))
         config = self.stage.identifier.config
         self._prior_msg = JointState(
             name=[SAMPLE_INDEX, *config.state_names, *config.output_names])
+        self.params.watch({'save_every': self._set_save_every,
+                           'publish_prior_error': self._set_publish_prior,
+                           'diagnostics_period_s': self._set_diagnostics_period})
 
-    def _declare_config(self) -> IdentifierConfig:
-        defaults = IdentifierConfig().to_dict()
-        values = {}
-        for field in fields(IdentifierConfig):
-            values[field.name] = declare(
-                self, field.name, defaults[field.name],
-                f'MLOS-ELM setting {field.name} (lpv_ident.IdentifierConfig)',
-                dynamic=True)
-        try:
-            return IdentifierConfig.from_dict({k: list(v) if not isinstance(v, (str, int, float))
-                                               else v for k, v in values.items()})
-        except (InputError, TypeError) as exc:
-            raise ParameterError(f'identifier parameters: {exc}') from exc
+    def _set_save_every(self, value: int) -> None:
+        self.save_every, self._since_save = value, 0
+
+    def _set_publish_prior(self, value: bool) -> None:
+        self.publish_prior = value
+
+    def _set_diagnostics_period(self, value: float) -> None:
+        self.diag_timer.timer_period_ns = int(value * 1e9)
 
     def on_sample(self, msg: JointState) -> None:
         """Validate, identify, publish the model of this sample."""
         out = self.stage.process(msg.name, msg.position, stamp_ns(msg.header.stamp))
+        if out.sample is not None:
+            self._last_stamp_ns = out.sample.stamp_ns
         if not out.accepted:
             self.get_logger().warn(f'sample rejected ({out.reason}): {out.detail}',
                                    throttle_duration_sec=1.0)
@@ -148,7 +164,8 @@ class IdentifierNode(Node):
         elif self.stage.n_models == 0:
             message = 'waiting for samples'
         self._rejected_seen = rejected
-        self.diag_pub.publish(diagnostic_array(self, values, level, message))
+        self.diag_pub.publish(diagnostic_array(self, values, level, message,
+                                               self._last_stamp_ns))
 
     def destroy_node(self):
         """Save the state (when configured) before going away."""
@@ -159,10 +176,10 @@ class IdentifierNode(Node):
         return super().destroy_node()
 
 
-def main(args=None):
-    """Entry point: ``ros2 run lpv_ident identifier``."""
-    run(IdentifierNode, args)
+def main(args=None) -> int:
+    """Entry point: ``ros2 run lpv_ident identifier``; returns the exit status."""
+    return run(IdentifierNode, args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

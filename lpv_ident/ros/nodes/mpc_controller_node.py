@@ -20,17 +20,16 @@ stamps: a model's age counts from its arrival (the time of the latest sample the
 timeouts hold at any simulation speed-up and whatever clock the identifier's stamps use.
 """
 
-from dataclasses import fields
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lpv_ident.mpc.ltv_mpc import LTVMPC, MPCConfig, NODE_NAME
+from lpv_ident.ros.config_parameters import MPC_FIELDS
 from lpv_ident.ros.model_codec import decode_model
+from lpv_ident.ros.node_main import run
+from lpv_ident.ros.parameters import config_specs, diagnostics_period_spec, NodeParameters
 from lpv_ident.utils.validation import InputError
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -43,12 +42,7 @@ MODEL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SIGNALS = ('ng_pct', 'np_pct', 'p3_kpa', 't44_k', 'wf_kgps')
-NODE_PARAMETERS = ('diagnostics_period_s',)
 TIMING_WINDOW = 500
-
-
-class ConfigError(InputError):
-    """A parameter of the node is invalid; the message names it."""
 
 
 class MPCControllerNode(Node):
@@ -58,13 +52,9 @@ class MPCControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        self.config = self._declare_config()
-        period = self.declare_parameter(
-            'diagnostics_period_s', 1.0,
-            ParameterDescriptor(description='Period of the diagnostics message (s)',
-                                dynamic_typing=True)).value
-        if not isinstance(period, (int, float)) or isinstance(period, bool) or period <= 0:
-            raise ConfigError(f"parameter 'diagnostics_period_s' = {period!r}: must be > 0")
+        self.params = NodeParameters(self, (diagnostics_period_spec(),) + tuple(
+            config_specs(MPCConfig, MPC_FIELDS)))
+        self.config = self.params.config(MPCConfig)
         self.mpc = LTVMPC(self.config)
         self.command_pub = self.create_publisher(Float64, 'fuel_command', 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
@@ -72,36 +62,23 @@ class MPCControllerNode(Node):
                                                   MODEL_QOS)
         self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample,
                                                    SAMPLE_QOS)
-        self.diag_timer = self.create_timer(float(period), self.publish_diagnostics)
+        self.diag_timer = self.create_timer(self.params.values['diagnostics_period_s'],
+                                            self.publish_diagnostics)
         self.n_models = self.n_samples = self.n_commands = self.n_bad_samples = 0
         self.model_k = None
         self.pending_model = None
         self.last_sample_t_s = None
+        self._last_stamp = None
         self.last = None
         self.last_error = ''
         self.solve_times = np.zeros(TIMING_WINDOW)
         self.n_timed = 0
+        self.params.watch({'diagnostics_period_s': self._set_diagnostics_period})
         self.get_logger().info(f'MPC horizon {self.config.horizon}, np reference '
                                f'{self.config.np_ref_pct:g} %')
 
-    def _declare_config(self) -> MPCConfig:
-        defaults = MPCConfig()
-        values = {}
-        for field in fields(MPCConfig):
-            descriptor = ParameterDescriptor(description=f'MPC setting {field.name} (MPCConfig)',
-                                             dynamic_typing=True)
-            try:
-                values[field.name] = self.declare_parameter(
-                    field.name, getattr(defaults, field.name), descriptor).value
-            except Exception as exc:  # noqa: B902 rclpy raises several types here
-                raise ConfigError(f'parameter {field.name!r}: {exc}') from exc
-        for name in ('horizon', 'input_delay_samples', 'max_iter'):
-            if isinstance(values[name], float) and values[name].is_integer():
-                values[name] = int(values[name])
-        try:
-            return MPCConfig.from_dict(values)
-        except (InputError, TypeError) as exc:
-            raise ConfigError(f'mpc_controller parameters: {exc}') from exc
+    def _set_diagnostics_period(self, value: float) -> None:
+        self.diag_timer.timer_period_ns = int(value * 1e9)
 
     def on_model(self, msg: Float64MultiArray) -> None:
         """Decode the model (non-finite values are the controller's to judge) and offer it."""
@@ -134,6 +111,7 @@ class MPCControllerNode(Node):
             return
         t_s = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         self.last_sample_t_s = t_s
+        self._last_stamp = msg.header.stamp
         if self.pending_model is not None:
             self.mpc.set_model(self.pending_model, t_s)
             self.pending_model = None
@@ -181,7 +159,9 @@ class MPCControllerNode(Node):
         else:
             level, message = DiagnosticStatus.OK, 'controlling'
         msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        # Stamped with the latest sample's time: the time base of the data it describes.
+        if self._last_stamp is not None:
+            msg.header.stamp = self._last_stamp
         status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(),
                                   message=message, hardware_id='lpv_ident')
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
@@ -189,23 +169,10 @@ class MPCControllerNode(Node):
         self.diag_pub.publish(msg)
 
 
-def main(args=None):
-    """Entry point: ``ros2 run lpv_ident mpc_controller``."""
-    rclpy.init(args=args)
-    try:
-        node = MPCControllerNode()
-    except ConfigError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameter: {exc}')
-        rclpy.try_shutdown()
-        sys.exit(2)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+def main(args=None) -> int:
+    """Entry point: ``ros2 run lpv_ident mpc_controller``; returns the exit status."""
+    return run(MPCControllerNode, args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

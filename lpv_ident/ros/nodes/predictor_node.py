@@ -11,12 +11,15 @@ to the Eq. 20 prediction) and ``diagnostics``. The numerics live in
 :class:`lpv_ident.ros.stages.PredictorStage`.
 """
 
+import sys
+
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp, stamp_ns
 from lpv_ident.ros.model_codec import SerializedModelDecoder
 from lpv_ident.ros.node_main import run
-from lpv_ident.ros.parameters import declare, declare_sample_durability, positive
+from lpv_ident.ros.parameters import (diagnostics_period_spec, NodeParameters,
+                                      ParameterError, sample_durability_spec, Spec)
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_QOS
 from lpv_ident.ros.sample_codec import decode_sample, SAMPLE_INDEX, SampleError
 from lpv_ident.ros.stages import PredictorStage
@@ -26,9 +29,17 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-
-def _horizon_check(value):
-    return None if isinstance(value, int) and 1 <= value <= 1000 else 'must be in [1, 1000]'
+#: The predictor's parameters (config/predictor.yaml).
+SPECS = (
+    Spec('horizon', 5, 'Steps ahead p of the forecast (paper Eq. 20: k+5), samples.',
+         low=1, high=1000),
+    Spec('sample_period_s', 0.02, 'Sample period of the data, s: a forecast point j has '
+         'time_from_start = j * sample_period_s.', low=1e-6, high=3600.0, live=True),
+    Spec('window', 2000, 'Samples kept to pair models, samples and forecast targets.',
+         low=2, high=10**7, constraint='> horizon'),
+    sample_durability_spec(),
+    diagnostics_period_spec(),
+)
 
 
 class PredictorNode(Node):
@@ -36,25 +47,26 @@ class PredictorNode(Node):
 
     NODE_NAME = 'predictor'
 
+    @staticmethod
+    def prepare() -> None:
+        """Compile (or load from numba's cache) the propagation kernel before the node exists."""
+        PredictorStage().warm_up()
+
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        horizon = declare(self, 'horizon', 5, 'Steps ahead p of the forecast (Eq. 20)',
-                          _horizon_check)
-        self.sample_period_s = float(declare(
-            self, 'sample_period_s', 0.02, 'Sample period (s), for time_from_start',
-            positive, dynamic=True))
-        window = declare(self, 'window', 2000,
-                         'Samples kept to pair models, samples and forecast targets',
-                         lambda v: None if isinstance(v, int) and v > horizon
-                         else 'must be an integer > horizon')
-        durability = declare_sample_durability(self)
-        period = declare(self, 'diagnostics_period_s', 1.0,
-                         'Period of the diagnostics message (s)', positive, dynamic=True)
+        self.params = NodeParameters(self, SPECS)
+        values = self.params.values
+        horizon, window = values['horizon'], values['window']
+        if window <= horizon:
+            raise ParameterError(f"parameter 'window' = {window}: must be > horizon "
+                                 f'({horizon})')
+        self.sample_period_s = values['sample_period_s']
         self.stage = PredictorStage(horizon=horizon, window=window)
         self.stage.warm_up()
         self.n_bad_models = 0
         self.n_bad_samples = 0
         self.last_error = ''
+        self._last_stamp_ns = 0
         self.forecast_pub = self.create_publisher(JointTrajectory, 'forecast', STREAM_QOS)
         self.error_pub = self.create_publisher(JointState, 'forecast_error', STREAM_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
@@ -63,14 +75,25 @@ class PredictorNode(Node):
         self.model_sub = self.create_subscription(Float64MultiArray, 'model', self.on_model,
                                                   MODEL_SUB_QOS, raw=True)
         self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample,
-                                                   sample_sub_qos(durability))
-        self.diag_timer = self.create_timer(float(period), self.publish_diagnostics)
+                                                   sample_sub_qos(values['sample_durability']))
+        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
+                                            self.publish_diagnostics)
         # Messages are reused: publish() serializes at once, so only the values change.
         self._forecast_msg = JointTrajectory()
         self._forecast_msg.points = [JointTrajectoryPoint(time_from_start=self._duration(j))
                                      for j in range(1, horizon + 1)]
         self._error_msg = JointState()
         self._forecast_names = self._error_names = None
+        self.params.watch({'sample_period_s': self._set_sample_period,
+                           'diagnostics_period_s': self._set_diagnostics_period})
+
+    def _set_sample_period(self, value: float) -> None:
+        self.sample_period_s = value
+        for j, point in enumerate(self._forecast_msg.points, start=1):
+            point.time_from_start = self._duration(j)
+
+    def _set_diagnostics_period(self, value: float) -> None:
+        self.diag_timer.timer_period_ns = int(value * 1e9)
 
     def _duration(self, steps: int) -> Duration:
         ns = int(round(steps * self.sample_period_s * 1e9))
@@ -95,6 +118,7 @@ class PredictorNode(Node):
             self.n_bad_samples += 1
             self.last_error = f'sample rejected: {exc}'
             return
+        self._last_stamp_ns = max(self._last_stamp_ns, sample.stamp_ns)
         self._emit(*self.stage.add_sample(sample))
 
     def _emit(self, forecasts, errors) -> None:
@@ -131,13 +155,14 @@ class PredictorNode(Node):
                 values[f'max_abs_error_pct.{name}'] = f'{worst:.6g}'
         level = DiagnosticStatus.WARN if self.n_bad_models else DiagnosticStatus.OK
         message = 'forecasting' if stage.n_forecasts else 'waiting for models and samples'
-        self.diag_pub.publish(diagnostic_array(self, values, level, message))
+        self.diag_pub.publish(diagnostic_array(self, values, level, message,
+                                               self._last_stamp_ns))
 
 
-def main(args=None):
-    """Entry point: ``ros2 run lpv_ident predictor``."""
-    run(PredictorNode, args)
+def main(args=None) -> int:
+    """Entry point: ``ros2 run lpv_ident predictor``; returns the exit status."""
+    return run(PredictorNode, args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -13,12 +13,14 @@ from collections import deque
 from datetime import datetime, timezone
 import importlib
 from pathlib import Path
+import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lpv_ident.ros.bag import BagWriter, make_qos, STORAGES
-from lpv_ident.ros.messages import diagnostic_array
+from lpv_ident.ros.messages import diagnostic_array, header_stamp_ns
 from lpv_ident.ros.node_main import run
-from lpv_ident.ros.parameters import declare, one_of, ParameterError, positive
+from lpv_ident.ros.parameters import (diagnostics_period_spec, NodeParameters, ParameterError,
+                                      Spec)
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -46,6 +48,19 @@ def _topics_check(value):
     return None
 
 
+#: The recorder's parameters (config/recorder.yaml).
+SPECS = (
+    Spec('topics', DEFAULT_TOPICS, 'Topics to record; relative names resolve in the node '
+         'namespace.', constraint='at least one non-empty name', check=_topics_check),
+    Spec('bag_path', '', 'Bag directory to create; empty = bags/lpv_ident_<UTC time>.',
+         constraint='must not exist (a bag is never overwritten)'),
+    Spec('storage', 'mcap', 'Storage plugin of the bag.', choices=tuple(STORAGES)),
+    Spec('discovery_period_s', 0.1, 'How often the graph is checked for publishers of the '
+         'topics not yet recorded, s.', low=0.001, high=60.0),
+    diagnostics_period_spec(),
+)
+
+
 class RecorderNode(Node):
     """Record topics, serialized as received, into a rosbag2 bag."""
 
@@ -56,20 +71,9 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        topics = declare(self, 'topics', DEFAULT_TOPICS,
-                         'Topics to record (relative names resolve in the node namespace)',
-                         _topics_check)
-        bag_path = declare(self, 'bag_path', '',
-                           'Bag directory to create (must not exist); empty = '
-                           'bags/lpv_ident_<UTC time>')
-        storage = declare(self, 'storage', 'mcap', 'Storage plugin: mcap or sqlite3',
-                          one_of(*STORAGES))
-        period = declare(self, 'discovery_period_s', 0.1,
-                         'How often the graph is checked for publishers of missing topics (s)',
-                         positive, dynamic=True)
-        diagnostics_period = declare(self, 'diagnostics_period_s', 1.0,
-                                     'Period of the diagnostics message (s)', positive,
-                                     dynamic=True)
+        self.params = NodeParameters(self, SPECS)
+        values = self.params.values
+        topics, bag_path, storage = values['topics'], values['bag_path'], values['storage']
         if not bag_path:
             stamp = datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')
             bag_path = str(Path('bags') / f'lpv_ident_{stamp}')
@@ -82,11 +86,19 @@ class RecorderNode(Node):
         self.wanted = [self.resolve_topic_name(t) for t in topics]
         self.subscriptions_by_topic = {}
         self.duplicates = 0
-        self.discovery_timer = self.create_timer(float(period), self.discover)
+        #: The resolved sample topic: its stamps date the diagnostics (simulated time).
+        self.sample_topic = self.resolve_topic_name('sample')
+        self._last_stamp_ns = None
+        self.discovery_timer = self.create_timer(values['discovery_period_s'], self.discover)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
-        self.diag_timer = self.create_timer(float(diagnostics_period), self.publish_diagnostics)
+        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
+                                            self.publish_diagnostics)
+        self.params.watch({'diagnostics_period_s': self._set_diagnostics_period})
         self.get_logger().info(f'recording {self.wanted} to {self.bag_path} ({storage})')
         self.discover()
+
+    def _set_diagnostics_period(self, value: float) -> None:
+        self.diag_timer.timer_period_ns = int(value * 1e9)
 
     def discover(self) -> None:
         """Subscribe every wanted topic whose publishers are now known."""
@@ -124,6 +136,8 @@ class RecorderNode(Node):
                 seen.append(key)
                 seen_set.add(key)
                 self.writer.write(name, info['received_timestamp'], raw)
+                if name == self.sample_topic:
+                    self._last_stamp_ns = header_stamp_ns(raw)
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 message_type(type_name), topic, store, qos, raw=True)
             self.get_logger().info(f'recording {topic} [{type_name}]')
@@ -139,7 +153,8 @@ class RecorderNode(Node):
         values['duplicates_dropped'] = self.duplicates
         level = DiagnosticStatus.WARN if missing else DiagnosticStatus.OK
         message = 'recording' if not missing else f'no publisher yet for {missing}'
-        self.diag_pub.publish(diagnostic_array(self, values, level, message))
+        self.diag_pub.publish(diagnostic_array(self, values, level, message,
+                                               self._last_stamp_ns))
 
     def destroy_node(self):
         """Finish the bag (index and metadata.yaml), then destroy the node."""
@@ -149,10 +164,10 @@ class RecorderNode(Node):
         return super().destroy_node()
 
 
-def main(args=None):
-    """Entry point: ``ros2 run lpv_ident recorder``."""
-    run(RecorderNode, args)
+def main(args=None) -> int:
+    """Entry point: ``ros2 run lpv_ident recorder``; returns the exit status."""
+    return run(RecorderNode, args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

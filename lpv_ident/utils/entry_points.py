@@ -1,0 +1,114 @@
+"""
+The common front of the installed executables (the console scripts of setup.py).
+
+Each function here first points numba's cache at a directory of the user's (never the install
+tree) and, for the node executables, takes over SIGINT/SIGTERM (:mod:`stop_signals`), and only
+then imports its tool: rclpy, numpy and numba take a second or more to import, and a Ctrl-C in
+that second must end the process quietly (status 0), not with an import traceback. The tools
+are named as strings, as setup.py names them; this module imports none of them itself.
+"""
+
+import importlib
+import os
+from pathlib import Path
+import sys
+
+from lpv_ident.utils.stop_signals import Interrupted, STOP
+
+#: Environment variable of numba's cache directory (numba reads it when it is imported).
+NUMBA_CACHE_ENV = 'NUMBA_CACHE_DIR'
+#: Executables that run a ROS node (or the suite) and handle stop signals themselves.
+NODE_TOOLS = {
+    'engine_simulator': 'lpv_ident.ros.nodes.engine_simulator_node:main',
+    'identifier': 'lpv_ident.ros.nodes.identifier_node:main',
+    'predictor': 'lpv_ident.ros.nodes.predictor_node:main',
+    'recorder': 'lpv_ident.ros.nodes.recorder_node:main',
+    'mpc_controller': 'lpv_ident.ros.nodes.mpc_controller_node:main',
+    'run_pipeline': 'lpv_ident.ros.runner:main',
+}
+#: Offline tools: a Ctrl-C raises KeyboardInterrupt as in any Python program.
+OFFLINE_TOOLS = {
+    'replay_bag': 'lpv_ident.ros.replay:main',
+    'identify_offline': 'lpv_ident.evaluation.offline:main',
+    'evaluate': 'lpv_ident.evaluation.cli:main',
+    'train_mpc_identifier': 'lpv_ident.ros.mpc_training:main',
+}
+
+
+def user_cache_dir() -> Path:
+    """Return the numba cache directory used unless NUMBA_CACHE_DIR is set."""
+    base = os.environ.get('XDG_CACHE_HOME') or str(Path.home() / '.cache')
+    return Path(base) / 'lpv_ident' / 'numba'
+
+
+def use_user_cache() -> None:
+    """Set NUMBA_CACHE_DIR to :func:`user_cache_dir` unless the user has chosen one."""
+    if not os.environ.get(NUMBA_CACHE_ENV):
+        os.environ[NUMBA_CACHE_ENV] = str(user_cache_dir())
+
+
+def start(name: str):
+    """Run executable ``name``; return what its main returns (the exit status)."""
+    use_user_cache()
+    target = NODE_TOOLS.get(name) or OFFLINE_TOOLS[name]
+    module_name, function = target.split(':')
+    if name not in NODE_TOOLS:
+        return getattr(importlib.import_module(module_name), function)()
+    STOP.install()
+    try:
+        with STOP.interruptible():
+            module = importlib.import_module(module_name)
+    except Interrupted as stop:
+        print(f'[INFO] [{name}]: stopped by {stop} during start-up', file=sys.stderr)
+        return 0
+    return getattr(module, function)()
+
+
+def engine_simulator():
+    """``ros2 run lpv_ident engine_simulator``."""
+    return start('engine_simulator')
+
+
+def identifier():
+    """``ros2 run lpv_ident identifier``."""
+    return start('identifier')
+
+
+def predictor():
+    """``ros2 run lpv_ident predictor``."""
+    return start('predictor')
+
+
+def recorder():
+    """``ros2 run lpv_ident recorder``."""
+    return start('recorder')
+
+
+def mpc_controller():
+    """``ros2 run lpv_ident mpc_controller``."""
+    return start('mpc_controller')
+
+
+def run_pipeline():
+    """``ros2 run lpv_ident run_pipeline``."""
+    return start('run_pipeline')
+
+
+def replay_bag():
+    """``ros2 run lpv_ident replay_bag``."""
+    return start('replay_bag')
+
+
+def identify_offline():
+    """``identify_offline``."""
+    return start('identify_offline')
+
+
+def evaluate():
+    """``evaluate``."""
+    return start('evaluate')
+
+
+def train_mpc_identifier():
+    """``train_mpc_identifier``."""
+    return start('train_mpc_identifier')
