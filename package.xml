@@ -22,6 +22,16 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- pip-only keys: python3-rosbags-pip is in rosdistro's python.yaml; osqp has no key there
+       (checked at ros/rosdistro 8468e88, August 2026), rosdep/lpv_ident.yaml defines one. -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-osqp-pip</exec_depend>
+  <!-- launch/lpv_ident.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

@@ -217,7 +217,7 @@ def overrides(args, n_consumers: int) -> dict:
         params['mpc_controller'] = {}
     if args.bag:
         params['recorder'] = {'bag_path': str(Path(args.bag).resolve()),
-                              'storage': args.storage}
+                              'storage': args.storage, 'sample_last': True}
     if args.use_sim_time:
         for name in ('identifier', 'predictor', 'recorder', 'mpc_controller'):
             if name in params:

@@ -8,15 +8,13 @@ as `ros2 run` does.
 import ast
 import os
 from pathlib import Path
-import shutil
 import subprocess
 import sys
 
+from installed import build_package
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-SOURCE_ITEMS = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'lpv_ident', 'config',
-                'launch')
 
 
 def console_scripts() -> list:
@@ -31,23 +29,7 @@ def console_scripts() -> list:
 @pytest.fixture(scope='module')
 def install_prefix(tmp_path_factory):
     """Copy the package sources, `colcon build` them, return the install base."""
-    root = tmp_path_factory.mktemp('colcon')
-    src = root / 'src' / 'lpv_ident'
-    src.mkdir(parents=True)
-    for item in SOURCE_ITEMS:
-        path = REPO / item
-        if path.is_dir():
-            shutil.copytree(path, src / item,
-                            ignore=shutil.ignore_patterns('__pycache__', '*.pyc'))
-        else:
-            shutil.copy2(path, src / item)
-    colcon = Path(sys.executable).with_name('colcon')
-    result = subprocess.run(
-        [str(colcon), 'build', '--base-paths', 'src', '--build-base', 'build',
-         '--install-base', 'install', '--event-handlers', 'console_direct-'],
-        cwd=root, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout + result.stderr
-    return root / 'install'
+    return build_package(tmp_path_factory.mktemp('colcon'))
 
 
 def ament_query(install_prefix: Path, code: str) -> str:

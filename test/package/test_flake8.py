@@ -6,5 +6,5 @@ import pytest
 
 @pytest.mark.lint
 def test_flake8():
-    rc, errors = main_with_errors(argv=['lpv_ident', 'test', 'bench', 'setup.py'])
+    rc, errors = main_with_errors(argv=['lpv_ident', 'test', 'bench', 'launch', 'setup.py'])
     assert rc == 0, 'Found %d code style errors / warnings:\n' % len(errors) + '\n'.join(errors)

@@ -6,5 +6,5 @@ import pytest
 
 @pytest.mark.lint
 def test_pep257():
-    rc = main(argv=['lpv_ident', 'test', 'bench'])
+    rc = main(argv=['lpv_ident', 'test', 'bench', 'launch'])
     assert rc == 0, 'Found code style errors / warnings'

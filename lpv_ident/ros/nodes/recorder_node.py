@@ -55,6 +55,9 @@ SPECS = (
     Spec('bag_path', '', 'Bag directory to create; empty = bags/lpv_ident_<UTC time>.',
          constraint='must not exist (a bag is never overwritten)'),
     Spec('storage', 'mcap', 'Storage plugin of the bag.', choices=tuple(STORAGES)),
+    Spec('sample_last', False, 'Subscribe the sample topic only once every other topic is '
+         'recorded, so that a simulator waiting for its subscribers (wait_for_subscribers) '
+         'starts only when this recorder hears everything from the first sample on.'),
     Spec('discovery_period_s', 0.1, 'How often the graph is checked for publishers of the '
          'topics not yet recorded, s.', low=0.001, high=60.0),
     diagnostics_period_spec(),
@@ -88,6 +91,7 @@ class RecorderNode(Node):
         self.duplicates = 0
         #: The resolved sample topic: its stamps date the diagnostics (simulated time).
         self.sample_topic = self.resolve_topic_name('sample')
+        self.sample_last = values['sample_last'] and self.sample_topic in self.wanted
         self._last_stamp_ns = None
         self.discovery_timer = self.create_timer(values['discovery_period_s'], self.discover)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
@@ -103,7 +107,9 @@ class RecorderNode(Node):
     def discover(self) -> None:
         """Subscribe every wanted topic whose publishers are now known."""
         for topic in self.wanted:
-            if topic in self.subscriptions_by_topic:
+            if topic in self.subscriptions_by_topic or (
+                    topic == self.sample_topic and self.sample_last
+                    and len(self.subscriptions_by_topic) < len(self.wanted) - 1):
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
