@@ -12,7 +12,7 @@ import sys
 from typing import Optional, Sequence
 
 from lpv_ident.ros.parameters import ParameterError
-from lpv_ident.utils.stop_signals import Interrupted, STOP
+from lpv_ident.utils.stop_signals import STOP
 import rclpy
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -93,7 +93,8 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> int:
     1. Take over SIGINT/SIGTERM (:data:`~lpv_ident.utils.stop_signals.STOP`), check the
        parameters files and the executor setting, and run ``node_class.prepare()`` (the
        kernel compilation, seconds on a first start) before any ROS entity exists: a signal
-       here ends the process at once, and the graph never shows a half-started node.
+       here ends the process at once (status 0), and the graph never shows a half-started
+       node.
     2. ``rclpy.init`` without rclpy's signal handlers (they shut the context down under the
        running node and raise KeyboardInterrupt inside C++ callbacks, which aborts), build the
        node, freeze the start-up objects out of the garbage collector, spin in ``spin_once``
@@ -104,7 +105,7 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> int:
     STOP.install()
     argv = list(sys.argv if args is None else args)
     try:
-        with STOP.interruptible():
+        with STOP.interruptible(node_class.NODE_NAME):
             check_params_files(argv)
             try:
                 kind = executor_kind(getattr(node_class, 'EXECUTOR', None))
@@ -113,12 +114,11 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> int:
             prepare = getattr(node_class, 'prepare', None)
             if prepare is not None:
                 prepare()
-    except Interrupted as stop:
-        _log(node_class, 'info', f'stopped by {stop} during start-up')
-        return 0
     except StartError as exc:
         _log(node_class, 'fatal', str(exc))
         return EXIT_START_FAILED
+    if STOP.requested:          # arrived just after the interruptible part
+        STOP.exit_now(node_class.NODE_NAME)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except _rclpy.RCLError as exc:   # rcl's error for bad arguments

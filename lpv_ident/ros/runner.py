@@ -27,7 +27,7 @@ from lpv_ident.ros.node_main import make_executor
 from lpv_ident.ros.qos import STREAM_SUB_QOS
 from lpv_ident.ros.stages import ErrorStats
 from lpv_ident.utils.resources import config_dir
-from lpv_ident.utils.stop_signals import Interrupted, STOP
+from lpv_ident.utils.stop_signals import STOP
 from lpv_ident.utils.validation import InputError
 import numpy as np
 import rclpy
@@ -400,12 +400,8 @@ def run(args) -> int:
     # it and stop them in order. Before that (the MPC's training flight) it ends the run.
     STOP.install()
     if args.mpc and not args.identifier_state:
-        try:
-            with STOP.interruptible():
-                args.identifier_state = trained_identifier_state(args.altitude)
-        except Interrupted:
-            print('stopped by signal before the suite started', flush=True)
-            return 0
+        with STOP.interruptible('run_pipeline'):
+            args.identifier_state = trained_identifier_state(args.altitude)
     suite = Suite(args)
     start = time.monotonic()
     next_status = start + args.status_period

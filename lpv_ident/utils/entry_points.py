@@ -3,17 +3,16 @@ The common front of the installed executables (the console scripts of setup.py).
 
 Each function here first points numba's cache at a directory of the user's (never the install
 tree) and, for the node executables, takes over SIGINT/SIGTERM (:mod:`stop_signals`), and only
-then imports its tool: rclpy, numpy and numba take a second or more to import, and a Ctrl-C in
-that second must end the process quietly (status 0), not with an import traceback. The tools
+then imports its tool: rclpy, numpy and numba take a second or more to import, and a Ctrl-C
+in that second must end the process quietly (status 0, one line), not with a traceback. The tools
 are named as strings, as setup.py names them; this module imports none of them itself.
 """
 
 import importlib
 import os
 from pathlib import Path
-import sys
 
-from lpv_ident.utils.stop_signals import Interrupted, STOP
+from lpv_ident.utils.stop_signals import STOP
 
 #: Environment variable of numba's cache directory (numba reads it when it is imported).
 NUMBA_CACHE_ENV = 'NUMBA_CACHE_DIR'
@@ -55,12 +54,8 @@ def start(name: str):
     if name not in NODE_TOOLS:
         return getattr(importlib.import_module(module_name), function)()
     STOP.install()
-    try:
-        with STOP.interruptible():
-            module = importlib.import_module(module_name)
-    except Interrupted as stop:
-        print(f'[INFO] [{name}]: stopped by {stop} during start-up', file=sys.stderr)
-        return 0
+    with STOP.interruptible(name):
+        module = importlib.import_module(module_name)
     return getattr(module, function)()
 
 

@@ -5,25 +5,20 @@ A ROS node must not take a Ctrl-C as an exception raised wherever Python happens
 inside a callback that the EventsExecutor runs from C++, it ends in ``std::terminate`` (an
 abort), and rclpy's own handler shuts the context down under the running node (``context is
 invalid`` errors, skipped state saves). :data:`STOP` records the first SIGINT or SIGTERM
-instead; the process checks :attr:`StopSignals.requested` between steps. Only inside
-:meth:`StopSignals.interruptible` (start-up work that owns no ROS entity yet: imports, kernel
-compilation) does the first signal raise :class:`Interrupted`, so that a long start can be cut
-short at once.
+instead; the process checks :attr:`StopSignals.requested` between steps.
+
+Start-up work that owns nothing yet (imports, kernel compilation: seconds) runs inside
+:meth:`StopSignals.interruptible`: a signal there ends the process at once with status 0 and
+one line. It does not raise an exception, because the handler may run inside a ctypes callback
+of the compiler or a ``__del__``, where Python only prints the exception and goes on.
 """
 
 from contextlib import contextmanager
+import os
 import signal
 from typing import Iterator, Optional
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-class Interrupted(BaseException):
-    """A stop signal arrived during interruptible start-up work (not an ``Exception``)."""
-
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
 
 
 class StopSignals:
@@ -31,7 +26,7 @@ class StopSignals:
 
     def __init__(self):
         self.signum: Optional[int] = None
-        self._raising = False
+        self._exit_as: Optional[str] = None
         self._installed = False
 
     def install(self) -> 'StopSignals':
@@ -56,20 +51,25 @@ class StopSignals:
         if self.signum is not None:
             return
         self.signum = signum
-        if self._raising:
-            self._raising = False
-            raise Interrupted(signum)
+        if self._exit_as is not None:
+            self.exit_now(self._exit_as)
+
+    def exit_now(self, who: str) -> None:
+        """End the process with status 0 after one line saying so (no cleanup runs)."""
+        line = f'[INFO] [{who}]: stopped by {self.name} during start-up\n'
+        os.write(2, line.encode())
+        os._exit(0)
 
     @contextmanager
-    def interruptible(self) -> Iterator[None]:
-        """Let the first stop signal raise :class:`Interrupted` inside this block."""
+    def interruptible(self, who: str) -> Iterator[None]:
+        """Inside this block a stop signal ends the process at once (``who`` names it)."""
         if self.signum is not None:
-            raise Interrupted(self.signum)
-        self._raising = True
+            self.exit_now(who)
+        self._exit_as = who
         try:
             yield
         finally:
-            self._raising = False
+            self._exit_as = None
 
 
 #: The process-wide stop request (one per process, like the signal handlers themselves).
