@@ -13,6 +13,7 @@ The package as a ROS user has it: built by colcon into a prefix, driven by the r
 
 import os
 from pathlib import Path
+import pty
 import shutil
 import signal
 import subprocess
@@ -81,13 +82,22 @@ def sourced_environment(install: Path, base: Dict[str, str]) -> Dict[str, str]:
 
 
 class Job:
-    """A command in its own process group, output kept in a file; stopped like a terminal job."""
+    """
+    A command in its own process group, output kept in a file; stopped like a terminal job.
 
-    def __init__(self, cmd: List[str], env: Dict[str, str], cwd: Path):
+    With ``tty`` its stdin is a pseudo-terminal, as in a user's shell (``ros2 launch`` then
+    knows it is interactive and leaves the Ctrl-C to reach its children from the terminal).
+    """
+
+    def __init__(self, cmd: List[str], env: Dict[str, str], cwd: Path, tty: bool = False):
         self._log = tempfile.NamedTemporaryFile(prefix='job_', suffix='.log', delete=False)
+        self._terminal = pty.openpty() if tty else None
         self.started = time.monotonic()
-        self.process = subprocess.Popen(cmd, env=env, cwd=str(cwd), stdout=self._log,
-                                        stderr=subprocess.STDOUT, start_new_session=True)
+        self.process = subprocess.Popen(
+            cmd, env=env, cwd=str(cwd), stdout=self._log, stderr=subprocess.STDOUT,
+            stdin=self._terminal[1] if tty else subprocess.DEVNULL, start_new_session=True)
+        if tty:
+            os.close(self._terminal[1])
 
     @property
     def output(self) -> str:
@@ -125,6 +135,9 @@ class Job:
         if self.alive():
             self.stop(timeout=10.0)
         self.send(signal.SIGKILL)
+        if self._terminal is not None:
+            os.close(self._terminal[0])
+            self._terminal = None
         self._log.close()
         Path(self._log.name).unlink(missing_ok=True)
 
@@ -144,9 +157,9 @@ class Installed:
         """Return the package share directory."""
         return self.install / 'lpv_ident' / 'share' / 'lpv_ident'
 
-    def start(self, *args: str, env: Optional[Dict[str, str]] = None) -> Job:
+    def start(self, *args: str, env: Optional[Dict[str, str]] = None, tty: bool = False) -> Job:
         """Start ``args`` (e.g. ``'ros2', 'run', ...``) as a job; it is closed at teardown."""
-        job = Job(list(args), dict(self.env, **(env or {})), self.cwd)
+        job = Job(list(args), dict(self.env, **(env or {})), self.cwd, tty)
         self.jobs.append(job)
         return job
 

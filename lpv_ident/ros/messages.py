@@ -1,4 +1,4 @@
-"""Small message helpers shared by the nodes: float arrays, stamps, diagnostics."""
+"""Small helpers shared by the nodes: float arrays, stamps, diagnostics, steady timers."""
 
 import array
 import struct
@@ -6,6 +6,7 @@ from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
+from rclpy.clock import Clock, ClockType
 
 
 def float_array(values) -> array.array:
@@ -57,3 +58,14 @@ def header_stamp_ns(raw: bytes) -> Optional[int]:
     order = '<' if raw[1] & 1 else '>'
     sec, nanosec = struct.unpack_from(order + 'iI', raw, 4)
     return sec * 1_000_000_000 + nanosec
+
+
+def steady_timer(node, period_s: float, callback):
+    """
+    Return a timer of ``node`` on the steady (wall) clock, whatever ``use_sim_time`` says.
+
+    Diagnostics and graph discovery must run before the simulated time starts: with
+    ``use_sim_time`` a node's own clock stands still until /clock arrives, and /clock waits
+    for the consumers to be ready.
+    """
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

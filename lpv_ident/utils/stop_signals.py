@@ -16,9 +16,14 @@ of the compiler or a ``__del__``, where Python only prints the exception and goe
 from contextlib import contextmanager
 import os
 import signal
+import time
 from typing import Iterator, Optional
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: How long a process stopped during start-up lingers before it exits (s). A non-interactive
+#: ``ros2 launch`` sends its own SIGINT right after the terminal's; asyncio there misreports a
+#: child that already exited as "process has died [exit code 255]" (its send_signal reaps it).
+LINGER_S = 0.3
 
 
 class StopSignals:
@@ -58,6 +63,7 @@ class StopSignals:
         """End the process with status 0 after one line saying so (no cleanup runs)."""
         line = f'[INFO] [{who}]: stopped by {self.name} during start-up\n'
         os.write(2, line.encode())
+        time.sleep(LINGER_S)
         os._exit(0)
 
     @contextmanager

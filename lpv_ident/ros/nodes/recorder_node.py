@@ -17,7 +17,7 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lpv_ident.ros.bag import BagWriter, make_qos, STORAGES
-from lpv_ident.ros.messages import diagnostic_array, header_stamp_ns
+from lpv_ident.ros.messages import diagnostic_array, header_stamp_ns, steady_timer
 from lpv_ident.ros.node_main import run
 from lpv_ident.ros.parameters import (diagnostics_period_spec, NodeParameters, ParameterError,
                                       Spec)
@@ -93,10 +93,10 @@ class RecorderNode(Node):
         self.sample_topic = self.resolve_topic_name('sample')
         self.sample_last = values['sample_last'] and self.sample_topic in self.wanted
         self._last_stamp_ns = None
-        self.discovery_timer = self.create_timer(values['discovery_period_s'], self.discover)
+        self.discovery_timer = steady_timer(self, values['discovery_period_s'], self.discover)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
-        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
-                                            self.publish_diagnostics)
+        self.diag_timer = steady_timer(self, values['diagnostics_period_s'],
+                                       self.publish_diagnostics)
         self.params.watch({'diagnostics_period_s': self._set_diagnostics_period})
         self.get_logger().info(f'recording {self.wanted} to {self.bag_path} ({storage})')
         self.discover()

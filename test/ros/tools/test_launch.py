@@ -1,0 +1,75 @@
+"""``ros2 launch lpv_ident lpv_ident.launch.py``: the suite to the end, Ctrl-C at any moment."""
+
+import signal
+import time
+
+from installed import clean_output
+from lpv_ident.ros import bag
+from lpv_ident.ros.qos import STREAM_SUB_QOS
+import pytest
+from ros_helpers import Probe
+from trajectory_msgs.msg import JointTrajectory
+import yaml
+
+pytestmark = pytest.mark.ros
+LAUNCH = ('ros2', 'launch', 'lpv_ident', 'lpv_ident.launch.py')
+PROCESSES = ('identifier-1', 'predictor-2', 'recorder-3', 'engine_simulator-4')
+
+
+def bag_counts(path) -> dict:
+    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    return {t['topic_metadata']['name']: t['message_count']
+            for t in info['topics_with_message_count']}
+
+
+def assert_every_process_finished_cleanly(output: str) -> None:
+    for process in PROCESSES:
+        assert f'[INFO] [{process}]: process has finished cleanly' in output, output
+    assert clean_output(output) == [], output
+
+
+def test_the_launch_file_runs_the_suite_to_the_end_and_records_it(ros, tmp_path):
+    job = ros.start(*LAUNCH, 'namespace:=/engine1', 'duration:=3.0', 'speed_up:=10.0',
+                    'altitude:=1000.0', 'noise:=true', 'use_sim_time:=true',
+                    f'bag:={tmp_path / "bag"}')
+    assert job.wait(timeout=180) == 0, job.output
+    assert_every_process_finished_cleanly(job.output)
+    counts = bag_counts(tmp_path / 'bag')
+    assert counts['/engine1/sample'] == 151 and counts['/engine1/model'] == 150
+    assert counts['/engine1/forecast'] == 150 and counts['/engine1/forecast_error'] == 145
+    assert counts['/engine1/prior_error'] == 149
+    samples = [bag.deserialize(m.rawdata, 'sensor_msgs/msg/JointState')
+               for m in bag.read_messages(tmp_path / 'bag', ['/engine1/sample'])]
+    assert {dict(zip(s.name, s.position))['altitude_m'] for s in samples} == {1000.0}
+    # Diagnostics carry the time base of the data: simulated seconds from 0, like the samples.
+    stamps = [d.header.stamp.sec + 1e-9 * d.header.stamp.nanosec
+              for d in (bag.deserialize(m.rawdata, 'diagnostic_msgs/msg/DiagnosticArray')
+                        for m in bag.read_messages(tmp_path / 'bag', ['/engine1/diagnostics']))]
+    assert stamps and all(0.0 <= t <= 3.0 for t in stamps), stamps
+
+
+@pytest.mark.parametrize('moment', ['starting', 'flying'])
+def test_ctrl_c_stops_the_launched_suite_cleanly(ros, tmp_path, moment):
+    probe = Probe(ros.domain_id)
+    try:
+        # Not a sample subscriber: the simulator waits for exactly the suite's three.
+        forecasts = probe.collect(JointTrajectory, 'forecast', STREAM_SUB_QOS)
+        job = ros.start(*LAUNCH, 'speed_up:=2.0', f'bag:={tmp_path / "bag"}', tty=True)
+        if moment == 'starting':
+            time.sleep(1.5)                      # the nodes are importing and compiling
+        else:
+            probe.spin_until(lambda: len(forecasts) >= 100, timeout=90, what='100 forecasts')
+        job.send(signal.SIGINT)                  # Ctrl-C in the launching terminal
+        assert job.wait(timeout=60) == 0, job.output
+        assert_every_process_finished_cleanly(job.output)
+        if moment == 'flying':
+            assert bag_counts(tmp_path / 'bag')['/sample'] >= 100
+    finally:
+        probe.close()
+
+
+def test_a_bad_launch_argument_is_named_before_any_node_starts(ros):
+    result = ros.start(*LAUNCH, 'speed_up:=fast')
+    assert result.wait(timeout=60) != 0
+    assert "launch argument speed_up: expected a number, got 'fast'" in result.output
+    assert 'process started' not in result.output
