@@ -17,6 +17,7 @@ import rclpy
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
+import yaml
 
 #: Environment variable choosing the executor of a node process: ``events`` (default) or
 #: ``single``.
@@ -63,15 +64,30 @@ def make_executor(kind: Optional[str] = None, context=None) -> Executor:
 
 
 def check_params_files(argv: Sequence[str]) -> None:
-    """Raise :class:`StartError` naming the first ``--params-file`` that cannot be read."""
+    """
+    Raise :class:`StartError` naming the first ``--params-file`` that cannot be used.
+
+    Checked before rcl reads them, so that the reason is one line: the file cannot be read, is
+    not YAML, or is not ``node_name: {ros__parameters: {...}}`` sections.
+    """
     for flag, path in zip(argv, argv[1:]):
         if flag != '--params-file':
             continue
         try:
-            with open(path, 'rb'):
-                pass
+            with open(path, 'rb') as stream:
+                document = yaml.safe_load(stream)
         except OSError as exc:
             raise StartError(f'cannot read parameters file {path!r}: {exc.strerror}') from None
+        except yaml.YAMLError as exc:
+            where = getattr(exc, 'problem_mark', None)
+            at = f' (line {where.line + 1})' if where is not None else ''
+            problem = getattr(exc, 'problem', None) or type(exc).__name__
+            raise StartError(f'cannot parse parameters file {path!r}{at}: {problem}') from None
+        sections = document if isinstance(document, dict) else None
+        if not sections or not all(isinstance(section, dict) and isinstance(
+                section.get('ros__parameters'), dict) for section in sections.values()):
+            raise StartError(f'parameters file {path!r}: expected node_name: '
+                             '{ros__parameters: {name: value, ...}} sections')
 
 
 def _init_error(exc: Exception) -> StartError:
