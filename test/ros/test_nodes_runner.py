@@ -55,6 +55,10 @@ def test_runner_runs_a_short_scenario_and_records_it(tmp_path):
     assert counts['/sample'] == 151 and counts['/model'] == 150
     assert counts['/forecast_error'] == 145
     assert sum(1 for _ in bag.read_messages(bag_path, ['/forecast'])) == 150
+    # The summary reports what the closed bag holds, as numbers.
+    line = next(row for row in out.splitlines() if row.startswith(f'bag {bag_path} (mcap): '))
+    summary = dict(item.rsplit(' ', 1) for item in line.split('): ', 1)[1].split(', '))
+    assert {topic: int(n) for topic, n in summary.items()} == counts
 
 
 def test_sigint_stops_every_node_cleanly_and_leaves_a_complete_bag(tmp_path):
