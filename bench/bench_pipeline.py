@@ -40,6 +40,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 from lpv_ident.ros.model_codec import parse_layout  # noqa: E402,I100,I202
 from lpv_ident.ros.node_main import EXECUTOR_ENV  # noqa: E402
+from lpv_ident.ros.qos import sample_sub_qos  # noqa: E402
 from lpv_ident.ros.runner import stop_process  # noqa: E402
 
 POLL_S = 0.002
@@ -65,7 +66,9 @@ class Probe(Node):
         self.model_recv_ns = {}
         self.diagnostics = {}
         self._k_offset = None
-        self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample, QOS_TL)
+        # The sample stream is volatile (docs/ros_interface.md); models are transient local.
+        self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample,
+                                                   sample_sub_qos())
         self.model_sub = self.create_subscription(Float64MultiArray, 'model', self.on_model,
                                                   QOS_TL)
         self.diag_sub = self.create_subscription(DiagnosticArray, 'diagnostics', self.on_diag,
