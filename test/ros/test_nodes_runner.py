@@ -51,6 +51,7 @@ def test_runner_runs_a_short_scenario_and_records_it(tmp_path):
     assert 'samples 151, models 150' in out
     assert 'k+5 forecast error' in out and '145 forecasts' in out
     assert 'node exit statuses: engine_simulator 0, identifier 0, predictor 0, recorder 0' in out
+    assert 'Failed to publish log message to rosout' not in out and 'Traceback' not in out
     counts = bag_counts(bag_path)
     assert counts['/sample'] == 151 and counts['/model'] == 150
     assert counts['/forecast_error'] == 145
@@ -79,6 +80,7 @@ def test_sigint_stops_every_node_cleanly_and_leaves_a_complete_bag(tmp_path):
     out = log.read_text()
     assert 'stopped by signal' in out
     assert 'engine_simulator 0, identifier 0, predictor 0, recorder 0' in out
+    assert 'Failed to publish log message to rosout' not in out and 'Traceback' not in out
     counts = bag_counts(bag_path)
     assert counts['/sample'] > 0 and counts['/model'] > 0
     stored = list(bag.read_messages(bag_path, ['/sample']))
