@@ -64,8 +64,8 @@ def steady_timer(node, period_s: float, callback):
     """
     Return a timer of ``node`` on the steady (wall) clock, whatever ``use_sim_time`` says.
 
-    Diagnostics and graph discovery must run before the simulated time starts: with
-    ``use_sim_time`` a node's own clock stands still until /clock arrives, and /clock waits
-    for the consumers to be ready.
+    For work that must run before the simulated time starts (the recorder's graph discovery):
+    with ``use_sim_time`` a node's own clock stands still until /clock arrives, and /clock
+    waits for the consumers to be ready.
     """
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

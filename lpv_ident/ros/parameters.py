@@ -320,11 +320,13 @@ def sample_durability_spec() -> Spec:
                 'local publisher keeps).', choices=('volatile', 'transient_local'))
 
 
-def diagnostics_period_spec() -> Spec:
-    """Return the ``diagnostics_period_s`` parameter every node has (live)."""
-    return Spec('diagnostics_period_s', 1.0,
-                'Period of the diagnostics message, s of wall-clock time.', low=0.01,
-                high=3600.0, live=True)
+NODE_CLOCK = 'the node clock (simulated time with use_sim_time)'
+
+
+def diagnostics_period_spec(clock: str = NODE_CLOCK) -> Spec:
+    """Return the ``diagnostics_period_s`` parameter every node has (live), timed by ``clock``."""
+    return Spec('diagnostics_period_s', 1.0, f'Period of the diagnostics message, s of {clock}.',
+                low=0.01, high=3600.0, live=True)
 
 
 def use_sim_time(node) -> bool:

@@ -62,7 +62,7 @@ NODE_SPECS = (
          'the consumers have acknowledged every sample.', live=True),
     Spec('fuel_command_timeout_s', 0.5, 'External mode: simulated seconds without a '
          'fuel_command before the governor takes over.', above=0.0, high=3600.0, live=True),
-    diagnostics_period_spec(),
+    diagnostics_period_spec('wall-clock time (the steady clock that also paces the flight)'),
 )
 
 

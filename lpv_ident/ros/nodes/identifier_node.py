@@ -17,7 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros.config_parameters import IDENTIFIER_FIELDS
-from lpv_ident.ros.messages import diagnostic_array, float_array, stamp_ns, steady_timer
+from lpv_ident.ros.messages import diagnostic_array, float_array, stamp_ns
 from lpv_ident.ros.model_codec import encode_model
 from lpv_ident.ros.node_main import run
 from lpv_ident.ros.parameters import (config_specs, diagnostics_period_spec, NodeParameters,
@@ -86,8 +86,8 @@ class IdentifierNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
         self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample,
                                                    sample_sub_qos(values['sample_durability']))
-        self.diag_timer = steady_timer(self, values['diagnostics_period_s'],
-                                       self.publish_diagnostics)
+        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
+                                            self.publish_diagnostics)
         self._model_msg, self._layout = Float64MultiArray(), None
         self._rejected_seen = 0
         self._since_save = 0

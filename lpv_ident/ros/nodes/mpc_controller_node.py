@@ -30,7 +30,6 @@ from lpv_ident.ros.node_main import run
 from lpv_ident.ros.parameters import config_specs, diagnostics_period_spec, NodeParameters
 from lpv_ident.utils.validation import InputError
 import numpy as np
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -63,10 +62,8 @@ class MPCControllerNode(Node):
                                                   MODEL_QOS)
         self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample,
                                                    SAMPLE_QOS)
-        # Wall-clock period: with use_sim_time the node clock stands still until /clock comes.
         self.diag_timer = self.create_timer(self.params.values['diagnostics_period_s'],
-                                            self.publish_diagnostics,
-                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+                                            self.publish_diagnostics)
         self.n_models = self.n_samples = self.n_commands = self.n_bad_samples = 0
         self.model_k = None
         self.pending_model = None

@@ -15,8 +15,7 @@ import sys
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from lpv_ident.ros.messages import (diagnostic_array, float_array, set_stamp, stamp_ns,
-                                    steady_timer)
+from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp, stamp_ns
 from lpv_ident.ros.model_codec import SerializedModelDecoder
 from lpv_ident.ros.node_main import run
 from lpv_ident.ros.parameters import (diagnostics_period_spec, NodeParameters,
@@ -77,8 +76,8 @@ class PredictorNode(Node):
                                                   MODEL_SUB_QOS, raw=True)
         self.sample_sub = self.create_subscription(JointState, 'sample', self.on_sample,
                                                    sample_sub_qos(values['sample_durability']))
-        self.diag_timer = steady_timer(self, values['diagnostics_period_s'],
-                                       self.publish_diagnostics)
+        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
+                                            self.publish_diagnostics)
         # Messages are reused: publish() serializes at once, so only the values change.
         self._forecast_msg = JointTrajectory()
         self._forecast_msg.points = [JointTrajectoryPoint(time_from_start=self._duration(j))

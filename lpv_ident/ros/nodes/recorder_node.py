@@ -95,8 +95,8 @@ class RecorderNode(Node):
         self._last_stamp_ns = None
         self.discovery_timer = steady_timer(self, values['discovery_period_s'], self.discover)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
-        self.diag_timer = steady_timer(self, values['diagnostics_period_s'],
-                                       self.publish_diagnostics)
+        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
+                                            self.publish_diagnostics)
         self.params.watch({'diagnostics_period_s': self._set_diagnostics_period})
         self.get_logger().info(f'recording {self.wanted} to {self.bag_path} ({storage})')
         self.discover()
