@@ -5,6 +5,6 @@
     topics: [sample, model, forecast, forecast_error, prior_error, diagnostics]
     bag_path: ''                # empty = bags/lpv_ident_<UTC time>; never overwritten
     storage: mcap               # mcap | sqlite3
-    sample_last: false          # subscribe 'sample' only once every other topic is recorded
+    sample_last: false          # subscribe 'sample' once every other topic is matched (0.5 s)
     discovery_period_s: 0.1     # graph check for publishers of not yet recorded topics
     diagnostics_period_s: 1.0

@@ -174,6 +174,33 @@ class Installed:
             job.close()
 
 
+def quiet_domain_id(first: int, listen_s: float = 0.5) -> int:
+    """
+    Return a ROS domain id, from ``first`` on, where no other node is heard for ``listen_s``.
+
+    Other test runs on a shared machine pick their domains the same way; a node of theirs on
+    ours would answer our ros2 commands (an old /predictor accepting any parameter).
+    """
+    import rclpy
+    from rclpy.node import Node
+    for offset in range(20):
+        domain = 1 + (first - 1 + 7 * offset) % 200
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=domain)
+        try:
+            node = Node('domain_check', context=context)
+            deadline = time.monotonic() + listen_s
+            while time.monotonic() < deadline and node.get_node_names() == ['domain_check']:
+                time.sleep(0.05)
+            quiet = node.get_node_names() == ['domain_check']
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+        if quiet:
+            return domain
+    raise AssertionError('no quiet ROS domain found')
+
+
 def clean_output(text: str) -> List[str]:
     """Return the lines of ``text`` that hold any of :data:`BAD_OUTPUT`."""
     return [line for line in text.splitlines() if any(bad in line for bad in BAD_OUTPUT)]

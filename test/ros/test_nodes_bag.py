@@ -18,9 +18,12 @@ def test_record_then_replay_reproduces_the_live_models(tmp_path, storage):
     bag_path = tmp_path / 'run'
     s = Suite(tmp_path)
     try:
+        # sample_last: the recorder takes the samples only once its other topics have been
+        # matched for a moment, so the third sample subscriber below means it is all ears.
         recorder = s.start('recorder_node', ['-p', f'bag_path:={bag_path}',
                                              '-p', f'storage:={storage}',
-                                             '-p', 'topics:=[sample, model, forecast_error]'])
+                                             '-p', 'topics:=[sample, model, forecast_error]',
+                                             '-p', 'sample_last:=true'])
         s.wait_ready(3)
         node = s.probe.node
         s.probe.spin_until(lambda: node.count_subscribers('/model') >= 3,

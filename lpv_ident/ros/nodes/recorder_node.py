@@ -14,6 +14,7 @@ from datetime import datetime, timezone
 import importlib
 from pathlib import Path
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lpv_ident.ros.bag import BagWriter, make_qos, STORAGES
@@ -25,6 +26,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 DEFAULT_TOPICS = ['sample', 'model', 'forecast', 'forecast_error', 'prior_error', 'diagnostics']
+#: sample_last: how long every other subscription must have been matched before the sample
+#: subscription is made (s). A writer matches a new reader a moment after the reader matched
+#: it (discovery is not symmetric); messages it sends before that are lost to the reader.
+SETTLE_S = 0.5
 
 
 def message_type(name: str):
@@ -55,9 +60,10 @@ SPECS = (
     Spec('bag_path', '', 'Bag directory to create; empty = bags/lpv_ident_<UTC time>.',
          constraint='must not exist (a bag is never overwritten)'),
     Spec('storage', 'mcap', 'Storage plugin of the bag.', choices=tuple(STORAGES)),
-    Spec('sample_last', False, 'Subscribe the sample topic only once every other topic is '
-         'recorded, so that a simulator waiting for its subscribers (wait_for_subscribers) '
-         'starts only when this recorder hears everything from the first sample on.'),
+    Spec('sample_last', False, 'Subscribe the sample topic only once every other topic has '
+         'been recorded for 0.5 s, so that a simulator waiting for its subscribers '
+         '(wait_for_subscribers) starts only when this recorder hears everything from the '
+         'first sample on.'),
     Spec('discovery_period_s', 0.1, 'How often the graph is checked for publishers of the '
          'topics not yet recorded, s.', low=0.001, high=60.0),
     diagnostics_period_spec(),
@@ -92,6 +98,7 @@ class RecorderNode(Node):
         #: The resolved sample topic: its stamps date the diagnostics (simulated time).
         self.sample_topic = self.resolve_topic_name('sample')
         self.sample_last = values['sample_last'] and self.sample_topic in self.wanted
+        self._others_matched_since = None
         self._last_stamp_ns = None
         self.discovery_timer = steady_timer(self, values['discovery_period_s'], self.discover)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
@@ -104,12 +111,24 @@ class RecorderNode(Node):
     def _set_diagnostics_period(self, value: float) -> None:
         self.diag_timer.timer_period_ns = int(value * 1e9)
 
+    def _settled(self) -> bool:
+        """Return whether every other topic has been matched for SETTLE_S (sample_last)."""
+        others = [t for t in self.wanted if t != self.sample_topic]
+        matched = all(t in self.subscriptions_by_topic
+                      and self.subscriptions_by_topic[t].get_publisher_count() > 0
+                      for t in others)
+        now = time.monotonic()
+        if not matched:
+            self._others_matched_since = None
+        elif self._others_matched_since is None:
+            self._others_matched_since = now
+        return matched and now - self._others_matched_since >= SETTLE_S
+
     def discover(self) -> None:
         """Subscribe every wanted topic whose publishers are now known."""
         for topic in self.wanted:
             if topic in self.subscriptions_by_topic or (
-                    topic == self.sample_topic and self.sample_last
-                    and len(self.subscriptions_by_topic) < len(self.wanted) - 1):
+                    topic == self.sample_topic and self.sample_last and not self._settled()):
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:

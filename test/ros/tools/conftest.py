@@ -10,7 +10,8 @@ import os
 from pathlib import Path
 import subprocess
 
-from installed import build_package, Installed, REPO, ros2_executable, sourced_environment
+from installed import (build_package, Installed, quiet_domain_id, REPO, ros2_executable,
+                       sourced_environment)
 import pytest
 from ros_helpers import private_domain_id
 
@@ -65,6 +66,7 @@ def warm_cache(user_env, workspace) -> str:
 @pytest.fixture
 def ros(workspace, user_env, warm_cache, tmp_path):
     """Yield the installed package on a private ROS domain; stop its jobs at teardown."""
-    installed = Installed(workspace / 'install', user_env, private_domain_id(), tmp_path)
+    installed = Installed(workspace / 'install', user_env, quiet_domain_id(private_domain_id()),
+                          tmp_path)
     yield installed
     installed.close()

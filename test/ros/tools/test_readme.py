@@ -12,7 +12,7 @@ from pathlib import Path
 import subprocess
 import sys
 
-from installed import clean_output, REPO, ROS2_TOOLS
+from installed import clean_output, quiet_domain_id, REPO, ROS2_TOOLS
 import pytest
 from ros_helpers import private_domain_id
 
@@ -38,7 +38,7 @@ def test_the_readme_ros_path_works_as_written(ros2_cli, tmp_path):
     # A fresh login shell: no venv, no ROS variables, nothing of this test run.
     env = {'HOME': os.environ['HOME'], 'PATH': '/usr/local/bin:/usr/bin:/bin',
            'LANG': os.environ.get('LANG', 'C.UTF-8'),
-           'ROS_DOMAIN_ID': str(private_domain_id()),
+           'ROS_DOMAIN_ID': str(quiet_domain_id(private_domain_id())),
            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_LOG_DIR': str(tmp_path / 'log'),
            'XDG_CACHE_HOME': str(tmp_path / 'cache')}
     result = subprocess.run(['bash', '-e', '-c', script], cwd=tmp_path, env=env,

@@ -8,7 +8,7 @@ applied (the node behaves differently) or refused with the node unchanged.
 import threading
 import time
 
-from installed import Installed
+from installed import Installed, quiet_domain_id
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_SUB_QOS
 import pytest
 from ros_helpers import private_domain_id, Probe
@@ -94,7 +94,7 @@ class Nodes:
 @pytest.fixture(scope='module')
 def nodes(workspace, user_env, warm_cache, tmp_path_factory):
     """One running suite for the whole module (each ros2 command costs a second)."""
-    ros = Installed(workspace / 'install', user_env, private_domain_id(),
+    ros = Installed(workspace / 'install', user_env, quiet_domain_id(private_domain_id()),
                     tmp_path_factory.mktemp('params'))
     made = Nodes(ros)
     yield made
