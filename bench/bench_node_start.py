@@ -6,7 +6,7 @@ package is built by colcon into a temporary workspace (as a user builds it) and 
 the real ``ros2 run`` in a sourced environment. Ready = subscribed and publishing: this
 process sees the node's subscription and its output publisher in the ROS graph. Printed per
 node: seconds from ``ros2 run`` to ready, cold (an empty numba cache directory: the kernels
-compile, as on the first start after a build) and warm (median of ``REPEATS``, the cache
+compile, as on the first start after a build) and warm (median and range of ``REPEATS``, the cache
 filled), and the ratio against the baseline measured in this same process: a minimal rclpy
 node (one subscription, one publisher) started with ``python -c``. Also printed: how long
 after exec an installed executable has taken over SIGINT/SIGTERM (before that, Python's own
@@ -15,6 +15,7 @@ start-up handles a signal). Targets (issue 10): warm <= 3 s, cold <= 15 s.
 Run: ``.venv/bin/python bench/bench_node_start.py`` (needs the ros2 CLI: ``make setup``).
 """
 
+import itertools
 import os
 from pathlib import Path
 import signal
@@ -29,9 +30,9 @@ from rclpy.node import Node
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'test'))
-from installed import build_package, sourced_environment  # noqa: E402,I100
+from installed import build_package, quiet_domain_id, sourced_environment  # noqa: E402,I100
 
-REPEATS = 3
+REPEATS = 5
 #: node -> (topic it subscribes, topic it publishes)
 NODES = {'identifier': ('/sample', '/model'), 'predictor': ('/sample', '/forecast'),
          'engine_simulator': ('/fuel_command', '/sample')}
@@ -42,16 +43,23 @@ BASELINE = ('import rclpy\nfrom rclpy.node import Node\nfrom std_msgs.msg import
             'try:\n    rclpy.spin(node)\nexcept KeyboardInterrupt:\n    pass\n')
 
 
+RUNS = itertools.count()
+
+
 def time_to_ready(cmd, env, graph: Node, topics, timeout: float = 120.0) -> float:
     """Start ``cmd``; return the seconds until ``topics`` = (subscribed, published) show."""
     subscribed, published = topics
-    before = (graph.count_subscribers(subscribed), graph.count_publishers(published))
+    name = f'start_{next(RUNS)}'          # a new name each run: the last one may linger
+
+    def shows(infos) -> bool:
+        return any(info.node_name == name for info in infos)
     start = time.monotonic()
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(cmd + ['--ros-args', '-r', f'__node:={name}'], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
     try:
-        while (graph.count_subscribers(subscribed) <= before[0]
-               or graph.count_publishers(published) <= before[1]):
+        while not (shows(graph.get_subscriptions_info_by_topic(subscribed))
+                   and shows(graph.get_publishers_info_by_topic(published))):
             if time.monotonic() - start > timeout or proc.poll() is not None:
                 raise RuntimeError(f'{cmd} not ready (status {proc.poll()})')
             time.sleep(0.01)
@@ -86,26 +94,29 @@ def main() -> None:
     """Build, then print the start times."""
     work = Path(tempfile.mkdtemp(prefix='bench_start_'))
     install = build_package(work / 'ws')
-    base = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 50),
+    base = dict(os.environ, ROS_DOMAIN_ID=str(quiet_domain_id(150 + os.getpid() % 50)),
                 ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_LOG_DIR=str(work / 'log'))
     base['PATH'] = f'{Path(sys.executable).parent}{os.pathsep}{base["PATH"]}'
     base.pop('PYTHONPATH', None)
     env = sourced_environment(install, base)
     rclpy.init(domain_id=int(env['ROS_DOMAIN_ID']))
     graph = Node('bench_start_graph')
-    baseline = statistics.median(
-        time_to_ready([sys.executable, '-c', BASELINE], env, graph, ('/sample', '/model'))
-        for _ in range(REPEATS))
-    print(f'baseline (minimal rclpy node, python -c): ready after {baseline:.2f} s')
-    print(f'{"node":>18s}  {"cold s":>7s} {"x base":>6s}  {"warm s":>7s} {"x base":>6s}')
+    runs = sorted(time_to_ready([sys.executable, '-c', BASELINE], env, graph,
+                                ('/sample', '/model')) for _ in range(REPEATS))
+    baseline = statistics.median(runs)
+    print(f'baseline (minimal rclpy node, python -c): ready after {baseline:.2f} s '
+          f'({runs[0]:.2f}-{runs[-1]:.2f}; the spread is DDS discovery)')
+    print(f'{"node":>18s}  {"cold s":>7s} {"x base":>6s}  {"warm s (min-max)":>18s} '
+          f'{"x base":>6s}')
     cache = work / 'numba_cache'
     for name, topics in NODES.items():
         cmd = ['ros2', 'run', 'lpv_ident', name]
         node_env = dict(env, NUMBA_CACHE_DIR=str(cache / name))
         cold = time_to_ready(cmd, node_env, graph, topics)
-        warm = statistics.median(time_to_ready(cmd, node_env, graph, topics)
-                                 for _ in range(REPEATS))
-        print(f'{name:>18s}  {cold:7.2f} {cold / baseline:6.2f}  {warm:7.2f} '
+        runs = sorted(time_to_ready(cmd, node_env, graph, topics) for _ in range(REPEATS))
+        warm = statistics.median(runs)
+        spread = f'{warm:.2f} ({runs[0]:.2f}-{runs[-1]:.2f})'
+        print(f'{name:>18s}  {cold:7.2f} {cold / baseline:6.2f}  {spread:>18s} '
               f'{warm / baseline:6.2f}')
     exe = str(install / 'lpv_ident' / 'lib' / 'lpv_ident' / 'identifier')
     delays = sorted(handler_delay(exe, env) for _ in range(5))
