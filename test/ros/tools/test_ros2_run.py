@@ -67,8 +67,11 @@ def test_every_node_runs_and_the_graph_tools_see_the_live_suite(ros, tmp_path):
 
         # The sample stream is volatile: echo --once shows a sample of now, not of the past.
         latest_before = sample_index(samples[-1])
-        echoed = ros.ros2('topic', 'echo', '--once', '--no-daemon', '--spin-time', '3',
-                          '/sample')
+        for _ in range(3):                        # (discovery, as for node list)
+            echoed = ros.ros2('topic', 'echo', '--once', '--no-daemon', '--spin-time', '3',
+                              '/sample')
+            if echoed.returncode == 0:
+                break
         assert echoed.returncode == 0, echoed.stderr
         message = yaml.safe_load(echoed.stdout.split('---')[0])
         assert message['name'][0] == 'sample_index'
