@@ -9,6 +9,7 @@ of its callbacks. The first ~0.1 s after exec belong to the Python interpreter's
 SIGINT/SIGTERM once /proc shows SIGTERM caught, and from then on every stop must be clean.
 """
 
+from concurrent.futures import ThreadPoolExecutor
 import os
 from pathlib import Path
 import random
@@ -121,31 +122,39 @@ def test_ctrl_c_during_the_first_kernel_compilation_is_clean_and_the_node_never_
         probe.close()
 
 
+def signalled_stop(ros, tmp_path, i: int, name: str, sig: int, executor: str,
+                   delay: float) -> tuple:
+    """Start ``name``, signal it ``delay`` s after exec; return (outcome, output)."""
+    job = ros.start(executable(ros, name), *subject_args(ros, name, f's{i}', tmp_path),
+                    env={EXECUTOR_ENV: executor})
+    handled = False
+    while time.monotonic() - job.started < delay:
+        handled = handled or handles_stop_signals(job.process.pid)
+        time.sleep(0.002)
+    handled = handled or handles_stop_signals(job.process.pid)
+    job.send(sig)
+    code = job.wait(timeout=30)
+    output = job.output
+    job.close()
+    return (i, name, signal.Signals(sig).name, executor, round(delay, 3), handled, code), output
+
+
 @pytest.mark.slow
 def test_50_stops_at_random_moments_end_without_an_abort(ros, traffic, tmp_path):
     seed = int(os.environ.get('LPV_IDENT_SOAK_SEED', '20261214'))
     rng = random.Random(seed)
-    outcomes = []
-    for i in range(50):
-        name, sig = NODES[i % len(NODES)], rng.choice(SIGNALS)
-        executor, delay = rng.choice(EXECUTORS), rng.uniform(0.0, 2.5)
-        job = ros.start(executable(ros, name), *subject_args(ros, name, f's{i}', tmp_path),
-                        env={EXECUTOR_ENV: executor})
-        handled = False
-        while time.monotonic() - job.started < delay:
-            handled = handled or handles_stop_signals(job.process.pid)
-            time.sleep(0.002)
-        handled = handled or handles_stop_signals(job.process.pid)
-        job.send(sig)
-        code = job.wait(timeout=30)
-        output = job.output
-        job.close()
-        outcomes.append((i, name, signal.Signals(sig).name, executor, round(delay, 3),
-                         handled, code))
-        assert code != -signal.SIGABRT and 'terminate called' not in output, outcomes[-1]
-        if handled:
-            assert code == 0, (outcomes[-1], output)
-            assert clean_output(output) == [], (outcomes[-1], output)
-    early = [o for o in outcomes if not o[5]]
+    plan = [(i, NODES[i % len(NODES)], rng.choice(SIGNALS), rng.choice(EXECUTORS),
+             rng.uniform(0.0, 2.5)) for i in range(50)]
+    # Two stops at a time (two lanes of 25 in a row), so that the soak takes half as long.
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(lambda lane: [signalled_stop(ros, tmp_path, *stop)
+                                              for stop in plan[lane::2]], (0, 1)))
+    outcomes = sorted(result for lane in results for result in lane)
+    for outcome, output in outcomes:
+        assert outcome[6] != -signal.SIGABRT and 'terminate called' not in output, outcome
+        if outcome[5]:                           # lpv_ident's handlers were installed
+            assert outcome[6] == 0, (outcome, output)
+            assert clean_output(output) == [], (outcome, output)
+    early = [outcome for outcome, _ in outcomes if not outcome[5]]
     print(f'soak seed {seed}: {len(outcomes)} stops, {len(early)} before the handlers were '
           f'installed (Python start-up): {early}')
