@@ -66,6 +66,10 @@ class Spec:
         """Return the ROS parameter type (``kind``, else that of the default)."""
         return self.kind or Type.from_parameter_value(self.default)
 
+    def values_of(self, value):
+        """Return ``value`` coerced, or None for a parameter declared without a value."""
+        return None if value is None else self.coerce(value)
+
     def constraints(self) -> str:
         """Return the allowed values in words (what ``additional_constraints`` shows)."""
         words = []
@@ -184,13 +188,21 @@ def config_specs(config_class, docs: Mapping[str, FieldDoc], live: Sequence[str]
     return specs
 
 
+SCALAR_TYPES = {bool: Type.BOOL, int: Type.INTEGER, float: Type.DOUBLE, str: Type.STRING}
+ARRAY_TYPES = {bool: Type.BOOL_ARRAY, int: Type.INTEGER_ARRAY, float: Type.DOUBLE_ARRAY,
+               str: Type.STRING_ARRAY}
+
+
 def _kind_from_hint(hint, default) -> Optional[Type]:
-    """Return the ROS type of a field whose default (an empty tuple) does not show it."""
-    if not isinstance(default, tuple) or default:
+    """Return the ROS type of a field whose default (None, an empty tuple) does not show it."""
+    if default is None:           # Optional[X]: the type of X
+        hint = next((a for a in typing.get_args(hint) if a is not type(None)), str)
+        if typing.get_origin(hint) is not tuple:
+            return SCALAR_TYPES.get(hint, Type.STRING)
+    elif not isinstance(default, tuple) or default:
         return None
     element = (typing.get_args(hint) or (str,))[0]
-    return {bool: Type.BOOL_ARRAY, int: Type.INTEGER_ARRAY,
-            float: Type.DOUBLE_ARRAY}.get(element, Type.STRING_ARRAY)
+    return ARRAY_TYPES.get(element, Type.STRING_ARRAY)
 
 
 def overrides_of(node) -> Dict[str, Parameter]:
@@ -229,12 +241,13 @@ class NodeParameters:
                 problem = spec.problem(value)
                 if problem:
                     raise ParameterError(f'{spec.name} = {_shown(raw)}: {problem}')
-            try:
-                self.node.declare_parameter(spec.name, value, spec.descriptor(),
+            try:                  # (a None default: declared by its type, without a value)
+                self.node.declare_parameter(spec.name, spec.ros_type if value is None
+                                            else value, spec.descriptor(),
                                             ignore_override=True)
             except Exception as exc:  # noqa: B902 rclpy raises several types here
                 raise ParameterError(f'{spec.name} = {_shown(value)}: {exc}') from exc
-            self.values[spec.name] = spec.coerce(value)
+            self.values[spec.name] = spec.values_of(value)
         unknown = sorted(name for name in given if not self.node.has_parameter(name))
         if unknown:
             raise ParameterError(self._unknown_message(unknown))

@@ -9,7 +9,7 @@ from dataclasses import dataclass, fields
 import importlib
 from pathlib import Path
 import re
-from typing import Tuple
+from typing import Optional, Tuple
 
 from lpv_ident.engine.simulator import SimulatorConfig
 from lpv_ident.identification.config import IdentifierConfig
@@ -101,15 +101,21 @@ class Extended:
     gain: float = 1.0
     names: Tuple[str, ...] = ()
     new_field: int = 3
+    limit: Optional[float] = None
 
 
-def test_config_fields_become_parameters_also_undocumented_ones():
+def test_config_fields_become_parameters_also_undocumented_ones(make_node):
     specs = {s.name: s for s in config_specs(Extended, {'gain': FieldDoc('Gain.', low=0.0)})}
     assert set(specs) == {f.name for f in fields(Extended)}
     assert specs['new_field'].ros_type == Parameter.Type.INTEGER
     assert 'Extended.new_field' in specs['new_field'].description
     assert specs['names'].ros_type == Parameter.Type.STRING_ARRAY
+    assert specs['limit'].ros_type == Parameter.Type.DOUBLE
     assert not any(s.live for s in specs.values())
+    params = NodeParameters(make_node(Parameter('new_field', value=4)), list(specs.values()))
+    assert params.values == {'gain': 1.0, 'names': [], 'new_field': 4, 'limit': None}
+    with pytest.raises(ParameterError, match='limit'):
+        NodeParameters(make_node(Parameter('limit', value='high')), list(specs.values()))
 
 
 @pytest.mark.parametrize('config_class, table', [
