@@ -14,6 +14,7 @@ given for a floating-point parameter (``speed_up:=5``) is taken as that number.
 
 from dataclasses import dataclass, field, fields, MISSING
 import difflib
+import math
 import typing
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
@@ -66,7 +67,7 @@ class Spec:
         """Return the ROS parameter type (``kind``, else that of the default)."""
         return self.kind or Type.from_parameter_value(self.default)
 
-    def values_of(self, value):
+    def value_of(self, value):
         """Return ``value`` coerced, or None for a parameter declared without a value."""
         return None if value is None else self.coerce(value)
 
@@ -119,6 +120,8 @@ class Spec:
         numbers = value if _is_sequence(value) else [value]
         if self.ros_type in (Type.INTEGER, Type.DOUBLE, Type.INTEGER_ARRAY, Type.DOUBLE_ARRAY):
             for number in numbers:
+                if not math.isfinite(number):
+                    return 'must be finite'
                 if self.above is not None and not number > self.above:
                     return f'must be > {self.above:g}'
                 if (self.low is not None and number < self.low) or (
@@ -247,7 +250,7 @@ class NodeParameters:
                                             ignore_override=True)
             except Exception as exc:  # noqa: B902 rclpy raises several types here
                 raise ParameterError(f'{spec.name} = {_shown(value)}: {exc}') from exc
-            self.values[spec.name] = spec.values_of(value)
+            self.values[spec.name] = spec.value_of(value)
         unknown = sorted(name for name in given if not self.node.has_parameter(name))
         if unknown:
             raise ParameterError(self._unknown_message(unknown))

@@ -60,6 +60,7 @@ def test_start_values_are_typed_checked_and_ints_taken_for_floats(make_node):
     (Parameter('rate_hz', value='fast'), "rate_hz = 'fast': expected a number"),
     (Parameter('rate_hz', value=0.0), 'rate_hz = 0.0: must be > 0'),
     (Parameter('depth', value=0), 'depth = 0: must be in [1, 100]'),
+    (Parameter('rate_hz', value=float('nan')), 'rate_hz = nan: must be finite'),
     (Parameter('mode', value='bogus'), "must be one of ['fast', 'slow']"),
     (Parameter('rate_hzz', value=1.0), "['rate_hzz']"),
 ])
