@@ -16,6 +16,7 @@ import random
 import signal
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from installed import clean_output
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros.node_main import EXECUTOR_ENV
@@ -64,14 +65,26 @@ def traffic(ros):
               '--params-file', str(config / 'engine_simulator.yaml'), '-p', 'speed_up:=5.0')
     ros.start(executable(ros, 'identifier'), '--ros-args', '-r', '__node:=feed_identifier')
     probe = Probe(ros.domain_id)
+    probe.collect(DiagnosticArray, 'diagnostics', 100)
     yield probe
     probe.close()
 
 
-def wait_ready(probe: Probe, node_name: str, timeout: float = 60.0) -> None:
-    """Wait until ``node_name`` shows up in the ROS graph."""
-    probe.spin_until(lambda: node_name in probe.node.get_node_names(), timeout,
-                     f'node {node_name}')
+#: The diagnostics value that counts a node's work (messages handled, samples published).
+WORK = {'engine_simulator': 'samples_published', 'identifier': 'messages',
+        'predictor': 'samples', 'recorder': 'count./sample', 'mpc_controller': 'samples'}
+
+
+def wait_working(probe: Probe, name: str, node_name: str, timeout: float = 60.0) -> None:
+    """Wait until the diagnostics of ``node_name`` report work done (it is in its callbacks)."""
+    def working() -> bool:
+        for array in probe.received['diagnostics']:
+            status = array.status[0]
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name.endswith('/' + node_name) and int(values.get(WORK[name], 0)) > 0:
+                return True
+        return False
+    probe.spin_until(working, timeout, f'{node_name} at work')
 
 
 @pytest.mark.parametrize('name', NODES)
@@ -87,9 +100,8 @@ def test_a_stop_during_start_up_and_one_in_the_middle_of_work_are_clean(ros, tra
                            'the signal handlers')
         if phase == 'start-up':
             time.sleep(0.3)                      # importing rclpy, numpy, numba
-        else:
-            wait_ready(traffic, f'{name}_r')
-            time.sleep(1.5)                      # in its callbacks: samples at 250 Hz
+        else:                                    # in its callbacks: samples at 250 Hz
+            wait_working(traffic, name, f'{name}_r')
         job.send(sig)
         code = job.wait(timeout=30)
         assert code == 0, (phase, sig, executor, job.output)
