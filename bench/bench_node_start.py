@@ -18,6 +18,7 @@ Run: ``.venv/bin/python bench/bench_node_start.py`` (needs the ros2 CLI: ``make 
 import itertools
 import os
 from pathlib import Path
+import shutil
 import signal
 import statistics
 import subprocess
@@ -125,6 +126,7 @@ def main() -> None:
     print(f'load average while measuring: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs')
     graph.destroy_node()
     rclpy.shutdown()
+    shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == '__main__':
