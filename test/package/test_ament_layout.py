@@ -79,7 +79,8 @@ def installed_run(install_prefix: Path, name: str, *args: str) -> subprocess.Com
     exe = install_prefix / 'lpv_ident' / 'lib' / 'lpv_ident' / name
     env = dict(os.environ, PYTHONPATH=str(site), ROS_DOMAIN_ID='91',
                AMENT_PREFIX_PATH=str(install_prefix / 'lpv_ident'),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               NUMBA_CACHE_DIR=str(install_prefix.parent / 'numba_cache'))
     return subprocess.run([sys.executable, str(exe), *args], env=env, cwd=install_prefix,
                           capture_output=True, text=True, timeout=120)
 
