@@ -34,6 +34,7 @@ from lpv_ident.ros.node_main import make_executor
 from lpv_ident.ros.qos import STREAM_SUB_QOS
 from lpv_ident.ros.stages import ErrorStats
 from lpv_ident.utils.resources import config_dir
+from lpv_ident.utils.stop_signals import STOP
 from lpv_ident.utils.validation import InputError
 import numpy as np
 import rclpy
@@ -265,18 +266,19 @@ def overrides(args, n_consumers: int) -> dict:
         params['mpc_controller'] = {}
     if args.bag:
         params['recorder'] = {'bag_path': str(Path(args.bag).resolve()),
-                              'storage': args.storage}
+                              'storage': args.storage, 'sample_last': True}
     if args.use_sim_time:
         for name in ('identifier', 'predictor', 'recorder', 'mpc_controller'):
             if name in params:
                 params[name]['use_sim_time'] = True
-    return {name: {'ros__parameters': values} for name, values in params.items()}
+    # '/**/name' matches the node in any namespace (a plain 'name' key only matches '/name').
+    return {f'/**/{name}': {'ros__parameters': values} for name, values in params.items()}
 
 
 class Suite:
     """The started nodes (processes or in-process objects) and the monitor."""
 
-    def __init__(self, args, workdir: Path, interrupted: List[int]):
+    def __init__(self, args, workdir: Path):
         self.args = args
         self.names = [n for n in NODES if (n != 'recorder' or args.bag)
                       and (n != 'mpc_controller' or args.mpc)]
@@ -290,7 +292,6 @@ class Suite:
         os.environ.update({key: self.env[key] for key in DISCOVERY_VARIABLES})
         self.processes: Dict[str, subprocess.Popen] = {}
         self.not_started: List[str] = []
-        self.interrupted = interrupted
         self.nodes: List[Node] = []
         self.context = rclpy.Context()
         domain = int(self.env['ROS_DOMAIN_ID'])
@@ -342,7 +343,7 @@ class Suite:
             for name in order:
                 if name == 'engine_simulator':
                     self._wait_matched()
-                if self.interrupted:
+                if STOP.requested:
                     return
                 node = classes[name](context=self.context)
                 self.nodes.append(node)
@@ -352,7 +353,7 @@ class Suite:
         for name in order:
             if name == 'engine_simulator':
                 self._wait_matched()
-            if self.interrupted:
+            if STOP.requested:
                 return
             cmd = [sys.executable, '-m', MODULES[name], *self._ros_args([name]),
                    '--enclave', f'{ENCLAVE_ROOT}/{name}']
@@ -378,7 +379,7 @@ class Suite:
     def _wait_matched(self, timeout_s: float = 120.0) -> None:
         """Spin the monitor until the identifier's and predictor's outputs reach it."""
         deadline = time.monotonic() + timeout_s
-        while not self.monitor.matched() and not self.interrupted:
+        while not self.monitor.matched() and not STOP.requested:
             problem = self.failed()
             if problem or time.monotonic() > deadline:
                 raise InputError(problem or 'identifier/predictor outputs never matched')
@@ -431,6 +432,16 @@ def discovery_environment(args) -> Dict[str, str]:
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') or (
         'LOCALHOST')
     return env
+
+
+def bag_counts(path: Path) -> Dict[str, int]:
+    """Return the message count per topic from a closed bag's metadata.yaml ({} if absent)."""
+    try:
+        info = yaml.safe_load((path / 'metadata.yaml').read_text(encoding='utf-8'))
+    except OSError:
+        return {}
+    topics = info['rosbag2_bagfile_information']['topics_with_message_count']
+    return {t['topic_metadata']['name']: int(t['message_count']) for t in topics}
 
 
 def exit_status_text(code: int) -> str:
@@ -501,10 +512,9 @@ def summary(monitor: Monitor, elapsed_s: float, codes: Dict[str, int], args,
         lines.append(f'one-step a-priori error of the identifier (Eq. 15), '
                      f'{monitor.prior_errors.count} pairs:')
         lines.append(monitor.prior_errors.table())
-    recorder = monitor.diagnostics.get('recorder')
     if args.bag:
-        counts = {k[6:]: v for k, v in (recorder or {}).items() if k.startswith('count.')}
-        lines.append(f'bag {args.bag} ({args.storage}): {counts}')
+        counts = ', '.join(f'{topic} {n}' for topic, n in bag_counts(Path(args.bag)).items())
+        lines.append(f'bag {args.bag} ({args.storage}): {counts or "no metadata"}')
     if args.mpc:
         mpc = monitor.diagnostics.get('mpc_controller', {})
         sim = monitor.diagnostics.get('engine_simulator', {})
@@ -549,28 +559,23 @@ def _signal_report(codes: Dict[str, int], not_started: List[str]) -> str:
 
 def run(args) -> int:
     """Start the suite, wait for the end of the scenario (or Ctrl-C), stop it, summarize."""
-    interrupted: List[int] = []
-
-    def on_signal(signum, _frame):
-        interrupted.append(signum)
-    # First of all: a signal from now on starts nothing more.
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    # A stop signal (Ctrl-C, SIGTERM) is recorded from now on (utils/stop_signals.py): the
+    # loops below notice it and stop what was started, in order; none starts after it.
+    STOP.install()
     workdir = Path(tempfile.mkdtemp(prefix='lpv_suite_'))
     try:
-        return _run(args, workdir, interrupted)
+        return _run(args, workdir)
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
-def _run(args, workdir: Path, interrupted: List[int]) -> int:
+def _run(args, workdir: Path) -> int:
     if args.mpc and not args.identifier_state:
-        args.identifier_state = trained_identifier_state(args.altitude, workdir)
-    if interrupted:
-        print('stopped by signal before any node was started', flush=True)
-        return 0
-    suite = Suite(args, workdir, interrupted)
+        # The training flight owns nothing but the work directory: a signal ends it at once.
+        with STOP.interruptible('run_pipeline',
+                                cleanup=lambda: shutil.rmtree(workdir, ignore_errors=True)):
+            args.identifier_state = trained_identifier_state(args.altitude, workdir)
+    suite = Suite(args, workdir)
     env = suite.env
     print(f'suite on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, ROS_AUTOMATIC_DISCOVERY_RANGE='
           f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} (runner and nodes)', flush=True)
@@ -579,11 +584,11 @@ def _run(args, workdir: Path, interrupted: List[int]) -> int:
     problem = None
     try:
         suite.start()
-        if interrupted:
+        if STOP.requested:
             # Let what was started come up, so that it shuts down cleanly, not half-started.
             suite.wait_up()
         settled_since = None
-        while not interrupted:
+        while not STOP.requested:
             suite.executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             if not args.quiet and now >= next_status:
@@ -610,7 +615,7 @@ def _run(args, workdir: Path, interrupted: List[int]) -> int:
         codes = suite.stop()
     elapsed = time.monotonic() - start
     print(summary(suite.monitor, elapsed, codes, args, suite.not_started), flush=True)
-    if interrupted:
+    if STOP.requested:
         print(_signal_report(codes, suite.not_started), flush=True)
         return 0 if all(c == 0 for c in codes.values()) else 1
     if problem:

@@ -34,10 +34,15 @@ def test_runner_runs_a_short_scenario_and_records_it(tmp_path):
     assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (runner and nodes)' in out
     assert 'k+5 forecast error' in out and '146 forecasts' in out
     assert 'node exit statuses: engine_simulator 0, identifier 0, predictor 0, recorder 0' in out
+    assert 'Failed to publish log message to rosout' not in out and 'Traceback' not in out
     counts = bag_counts(bag_path)
     assert counts['/sample'] == 151 and counts['/model'] == 151
     assert counts['/forecast_error'] == 146
     assert sum(1 for _ in bag.read_messages(bag_path, ['/forecast'])) == 151
+    # The summary reports what the closed bag holds, as numbers.
+    line = next(row for row in out.splitlines() if row.startswith(f'bag {bag_path} (mcap): '))
+    summary = dict(item.rsplit(' ', 1) for item in line.split('): ', 1)[1].split(', '))
+    assert {topic: int(n) for topic, n in summary.items()} == counts
 
 
 def test_sigint_stops_every_node_cleanly_and_leaves_a_complete_bag(tmp_path):
@@ -58,6 +63,7 @@ def test_sigint_stops_every_node_cleanly_and_leaves_a_complete_bag(tmp_path):
     out = log.read_text()
     assert 'stopped by signal' in out
     assert 'engine_simulator 0, identifier 0, predictor 0, recorder 0' in out
+    assert 'Failed to publish log message to rosout' not in out and 'Traceback' not in out
     counts = bag_counts(bag_path)
     assert counts['/sample'] > 0 and counts['/model'] > 0
     stored = list(bag.read_messages(bag_path, ['/sample']))
