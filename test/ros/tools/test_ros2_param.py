@@ -114,13 +114,13 @@ def test_identifier_configuration_is_read_only_and_its_node_settings_live(nodes)
     out = nodes.set_param('/identifier', 'save_every', '-1')
     assert REFUSED in out and 'out of range' in out, out
     values = nodes.dump('/identifier')
-    assert (values['delta_pct'], values['mode'], values['save_every']) == (0.005, 'paper', 0)
+    assert (values['delta_pct'], values['mode'], values['save_every']) == (0.005, 'product', 0)
     assert values['publish_prior_error'] is True
     text = nodes.describe('/identifier', 'delta_pct', 'mode', 'save_every', 'forgetting')
     delta = description_of(text, 'delta_pct')
     assert 'Type: double' in delta and 'percent' in delta and 'Read only: true' in delta
     assert 'Additional constraints: >= 0' in delta
-    assert 'one of: paper, robust' in description_of(text, 'mode')
+    assert 'one of: product, paper' in description_of(text, 'mode')
     assert 'Additional constraints: > 0; <= 1' in description_of(text, 'forgetting')
     save_every = description_of(text, 'save_every')
     assert 'Min value: 0' in save_every and 'Read only' not in save_every

@@ -72,7 +72,7 @@ def test_the_first_start_compiles_into_the_user_cache_before_the_node_shows(ros,
                          what='the identifier in the graph')
         visible = time.monotonic() - started
         compiled = sorted(p.name for p in cache.rglob('*.nbi'))
-        assert any('sample_step' in name for name in compiled), compiled
+        assert any('product_step' in name for name in compiled), compiled  # the default mode
         probe.spin_until(lambda: probe.node.count_subscribers('/sample') >= 1
                          and probe.node.count_publishers('/model') >= 1, timeout=30,
                          what='its sample subscription and model publisher')
