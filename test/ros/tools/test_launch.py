@@ -38,19 +38,19 @@ def test_the_launch_file_runs_the_suite_to_the_end_and_records_it(ros, tmp_path)
     # Product mode (the default) gives a model from the first sample on.
     assert counts['/engine1/sample'] == 151 and counts['/engine1/model'] == 151, counts
     assert counts['/engine1/forecast'] == 151 and counts['/engine1/forecast_error'] == 146
-    # A prior error for every trained pair (product mode trains once its prefilter and
-    # instruments have history): as many as the identifier's last diagnostics count, or more.
-    diagnostics = [bag.deserialize(m.rawdata, 'diagnostic_msgs/msg/DiagnosticArray')
-                   for m in bag.read_messages(tmp_path / 'bag', ['/engine1/diagnostics'])]
-    trained = [int({v.key: v.value for v in d.status[0].values}['trained_pairs'])
-               for d in diagnostics if d.status[0].name.endswith('identifier')]
-    assert trained and 0 < trained[-1] <= counts['/engine1/prior_error'] <= 151, (trained,
-                                                                                  counts)
+    # A prior error for every trained pair: product mode trains once its prefilter and
+    # instruments have history, then on every sample to the end of the flight.
+    priors = [int(bag.deserialize(m.rawdata, 'sensor_msgs/msg/JointState').position[0])
+              for m in bag.read_messages(tmp_path / 'bag', ['/engine1/prior_error'])]
+    assert len(priors) == counts['/engine1/prior_error'] > 50, counts
+    assert priors == list(range(151 - len(priors), 151)), priors
     samples = [bag.deserialize(m.rawdata, 'sensor_msgs/msg/JointState')
                for m in bag.read_messages(tmp_path / 'bag', ['/engine1/sample'])]
     assert {dict(zip(s.name, s.position))['altitude_m'] for s in samples} == {1000.0}
     # Diagnostics carry the time base of the data: simulated seconds from 0, like the samples.
-    stamps = [d.header.stamp.sec + 1e-9 * d.header.stamp.nanosec for d in diagnostics]
+    stamps = [d.header.stamp.sec + 1e-9 * d.header.stamp.nanosec
+              for d in (bag.deserialize(m.rawdata, 'diagnostic_msgs/msg/DiagnosticArray')
+                        for m in bag.read_messages(tmp_path / 'bag', ['/engine1/diagnostics']))]
     assert stamps and all(0.0 <= t <= 3.0 for t in stamps), stamps
 
 
