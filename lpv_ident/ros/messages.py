@@ -23,11 +23,17 @@ def set_stamp(stamp, ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
 
 
-def diagnostic_array(node, values: dict, level: bytes, message: str) -> DiagnosticArray:
-    """Build a one-status DiagnosticArray named after the node's fully qualified name."""
+def diagnostic_array(node, values: dict, level: bytes, message: str,
+                     name: str = '') -> DiagnosticArray:
+    """
+    Build a one-status DiagnosticArray, named ``name`` or the node's fully qualified name.
+
+    A multi-engine node names each engine's status after the engine (``/engine01/identifier``),
+    as a one-engine node in that namespace would be named.
+    """
     msg = DiagnosticArray()
     msg.header.stamp = node.get_clock().now().to_msg()
-    status = DiagnosticStatus(level=level, name=node.get_fully_qualified_name(),
+    status = DiagnosticStatus(level=level, name=name or node.get_fully_qualified_name(),
                               message=message, hardware_id='lpv_ident')
     status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
     msg.status = [status]

@@ -31,6 +31,7 @@ from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 from lpv_ident.identification.lpv_model import LPVModel, ModelHealth
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.product_kernels import HEALTH_REASONS
+from lpv_ident.ros.cdr import read_multi_array_header
 from lpv_ident.utils.validation import InputError
 import numpy as np
 
@@ -145,13 +146,33 @@ def encode_model(model: LPVModel) -> Tuple[List[Dimension], np.ndarray]:
             layout.append(Dimension(label, values.size, offset))
             offset += values.size
         _LAYOUT_CACHE[key] = layout
-    data = np.empty(layout[-1].stride + layout[-1].size)
-    for dim, values in zip(layout, _values(model)):
-        if dim.size == 1 and isinstance(values, float):
-            data[dim.stride] = values
-        else:
-            data[dim.stride:dim.stride + dim.size] = values.reshape(-1)   # row-major
-    return list(layout), data
+    return list(layout), _data(model)
+
+
+_RANGES_CACHE: List = [None, None]   # the last normalizer and its ranges, row-major
+_HEALTH_BITS: Dict[Tuple[str, ...], float] = {}
+
+
+def _data(model: LPVModel) -> np.ndarray:
+    """Return the values of :func:`_values` as one flat float64 array (row-major)."""
+    norm = model.normalizer
+    if _RANGES_CACHE[0] is not norm:   # the identifier hands every model the same normalizer
+        _RANGES_CACHE[:] = [norm, np.column_stack([norm.d_min, norm.d_max]).ravel()]
+    phys = model.to_physical()
+    f, g = model.offsets
+    parts = [np.array((FORMAT_VERSION, model.k, model.t_s, model.alpha, model.alpha_norm),
+                      dtype=np.float64), model.A.ravel(), model.B.ravel(), model.C.ravel(),
+             model.D.ravel(), f, g, _RANGES_CACHE[1], phys.A.ravel(), phys.B.ravel(),
+             phys.C.ravel(), phys.D.ravel(), phys.f, phys.g]
+    health = model.health
+    if health is not None:
+        bits = _HEALTH_BITS.get(health.reasons)
+        if bits is None:
+            bits = _HEALTH_BITS[health.reasons] = float(
+                sum(bit for bit, name in HEALTH_REASONS if name in health.reasons))
+        parts += [np.array((health.valid, bits, health.excitation), dtype=np.float64),
+                  health.error_pct]
+    return np.concatenate(parts)
 
 
 def parse_layout(dims) -> List[Section]:
@@ -342,7 +363,7 @@ class SerializedModelDecoder:
         """Return the :class:`LPVModel` of one serialized std_msgs/Float64MultiArray."""
         raw = bytes(raw)
         if self._plan is None or not raw.startswith(self._prefix):
-            dims, data_offset, data_start, count = _parse_cdr_multi_array(raw)
+            dims, data_offset, data_start, count = read_multi_array_header(raw)
             if data_offset != 0:
                 raise InputError(f'layout.data_offset must be 0, got {data_offset}')
             self._plan = None
@@ -352,42 +373,6 @@ class SerializedModelDecoder:
             raise InputError('serialized model message is truncated')
         data = np.frombuffer(raw, dtype=np.float64, count=self._count, offset=len(self._prefix))
         return _model_from(self._plan, data, allow_non_finite)
-
-
-def _parse_cdr_multi_array(raw: bytes) -> Tuple[List[Dimension], int, int, int]:
-    """
-    Parse a serialized Float64MultiArray up to its values (plain CDR, little endian).
-
-    Return ``(dims, data_offset, data_start, count)``: the layout, where the ``count`` float64
-    values begin in ``raw``. Alignment is relative to the end of the 4-byte encapsulation header.
-    """
-    if raw[:2] != b'\x00\x01':
-        raise InputError(f'serialized model: encapsulation {raw[:2].hex()} is not little-'
-                         f'endian CDR (0001)')
-    pos = 4
-
-    def take_u32():
-        nonlocal pos
-        pos = 4 + (pos - 4 + 3) // 4 * 4
-        if pos + 4 > len(raw):
-            raise InputError('serialized model message is truncated')
-        value = int.from_bytes(raw[pos:pos + 4], 'little')
-        pos += 4
-        return value
-
-    dims = []
-    for _ in range(take_u32()):
-        length = take_u32()
-        if length < 1 or pos + length > len(raw) or raw[pos + length - 1] != 0:
-            raise InputError('serialized model message has a malformed dimension label')
-        label = raw[pos:pos + length - 1].decode('utf-8', errors='replace')
-        pos += length
-        dims.append(Dimension(label, take_u32(), take_u32()))
-    data_offset = take_u32()
-    count = take_u32()
-    if count:
-        pos = 4 + (pos - 4 + 7) // 8 * 8
-    return dims, data_offset, pos, count
 
 
 def index_table(model: LPVModel) -> List[Tuple[str, int, int]]:

@@ -24,6 +24,7 @@ from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import bag
 from lpv_ident.ros.model_codec import decode_model, encode_model
+from lpv_ident.ros.sample_serialized import SerializedSampleDecoder
 from lpv_ident.ros.stages import ErrorStats, IdentifierStage, PredictorStage
 from lpv_ident.utils.validation import InputError
 import numpy as np
@@ -64,10 +65,9 @@ def replay(path, stage: IdentifierStage, horizon: int = 5,
     result = ReplayResult(sample_topic=topic)
     stage.warm_up()
     start = time.perf_counter()
+    decoder = SerializedSampleDecoder()   # the bytes as received, as the fleet nodes read them
     for message in bag.read_messages(path, topics=[topic]):
-        msg = bag.deserialize(message.rawdata, JOINT_STATE)
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        out = stage.process(msg.name, msg.position, stamp_ns)
+        out = stage.process_serialized(message.rawdata, decoder)
         result.n_samples += 1
         if not out.accepted:
             result.n_rejected += 1

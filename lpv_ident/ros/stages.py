@@ -87,9 +87,21 @@ class IdentifierStage:
 
     def process(self, names: Sequence[str], position, stamp_ns: int) -> IdentifierOutput:
         """Handle the fields of one sample message; never raises for a bad sample."""
+        return self._process(lambda: decode_sample(names, position, stamp_ns, self.required))
+
+    def process_serialized(self, raw: bytes, decoder) -> IdentifierOutput:
+        """
+        Handle one serialized sample message; never raises for a bad sample.
+
+        ``decoder`` is a :class:`~lpv_ident.ros.sample_serialized.SerializedSampleDecoder`
+        (its ``decode(raw, required)`` validates as :func:`decode_sample` does).
+        """
+        return self._process(lambda: decoder.decode(raw, self.required))
+
+    def _process(self, decode) -> IdentifierOutput:
         self.n_messages += 1
         try:
-            sample = decode_sample(names, position, stamp_ns, self.required)
+            sample = decode()
             new_stream = self.guard.check(sample)
         except SampleError as exc:
             return self._reject(None, exc.reason, str(exc))
@@ -100,7 +112,7 @@ class IdentifierStage:
             offset = core.last_k + 2 - sample.k
         result = core.step(sample.k + offset, sample.vector(self.state_names),
                            sample.vector(self.input_names), sample.vector(self.output_names),
-                           t_s=stamp_ns * 1e-9)
+                           t_s=sample.stamp_ns * 1e-9)
         if not result.accepted:
             return self._reject(sample, result.reason, result.detail)
         self.k_offset = offset
@@ -108,7 +120,9 @@ class IdentifierStage:
         self.n_streams += int(new_stream)
         model = None
         if result.model is not None:
-            model = replace(result.model, k=sample.k)
+            model = result.model
+            if model.k != sample.k:
+                model = replace(model, k=sample.k)
             self.n_models += 1
         return IdentifierOutput(sample=sample, accepted=True, result=result, model=model,
                                 new_stream=new_stream)

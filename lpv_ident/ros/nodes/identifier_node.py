@@ -12,12 +12,13 @@ node's own (``config/identifier_node.yaml``).
 from dataclasses import fields, replace
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros.messages import diagnostic_array, float_array, stamp_ns
 from lpv_ident.ros.model_codec import encode_model
 from lpv_ident.ros.node_main import run
+from lpv_ident.ros.node_status import identifier_status
 from lpv_ident.ros.parameters import (declare, declare_sample_durability, non_negative,
                                       ParameterError, positive)
 from lpv_ident.ros.qos import model_pub_qos, sample_sub_qos, STREAM_QOS
@@ -137,21 +138,9 @@ class IdentifierNode(Node):
 
     def publish_diagnostics(self) -> None:
         """Publish counters, rejections, covariance health and the last errors."""
-        values = self.stage.diagnostics()
-        rejected = sum(self.stage.rejected.values())
-        level, message = DiagnosticStatus.OK, 'identifying'
-        if values.get('P.positive_definite') == 'False':
-            level, message = DiagnosticStatus.ERROR, 'covariance P lost positive definiteness'
-        elif rejected > self._rejected_seen:
-            level = DiagnosticStatus.WARN
-            message = f'{rejected - self._rejected_seen} sample(s) rejected since last report'
-        elif self.stage.n_models == 0:
-            message = 'waiting for samples'
-        elif values.get('model.valid') == 'False':
-            level = DiagnosticStatus.WARN
-            message = f'model not to be trusted: {values["model.reasons"]}'
-        self._rejected_seen = rejected
-        self.diag_pub.publish(diagnostic_array(self, values, level, message))
+        level, message, values = identifier_status(self.stage, self._rejected_seen)
+        self._rejected_seen = sum(self.stage.rejected.values())
+        self.diag_pub.publish(diagnostic_array(self, values, bytes([level]), message))
 
     def destroy_node(self):
         """Save the state (when configured) before going away."""

@@ -12,10 +12,11 @@ to the Eq. 20 prediction) and ``diagnostics``. The numerics live in
 """
 
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp, stamp_ns
 from lpv_ident.ros.model_codec import SerializedModelDecoder
 from lpv_ident.ros.node_main import run
+from lpv_ident.ros.node_status import predictor_status
 from lpv_ident.ros.parameters import declare, declare_sample_durability, positive
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_QOS
 from lpv_ident.ros.sample_codec import decode_sample, SAMPLE_INDEX, SampleError
@@ -118,20 +119,9 @@ class PredictorNode(Node):
 
     def publish_diagnostics(self) -> None:
         """Publish counts and the running forecast error statistics."""
-        stage = self.stage
-        values = {'samples': stage.n_samples, 'models': stage.n_models,
-                  'forecasts': stage.n_forecasts, 'errors_scored': stage.n_errors,
-                  'stream_resets': stage.n_stream_resets, 'models_rejected': self.n_bad_models,
-                  'samples_rejected': self.n_bad_samples, 'horizon': stage.horizon,
-                  'last_error': self.last_error}
-        if stage.stats is not None:
-            for name, mean, worst in zip(stage.stats.names, stage.stats.mean_abs(),
-                                         stage.stats.max_abs):
-                values[f'mean_abs_error_pct.{name}'] = f'{mean:.6g}'
-                values[f'max_abs_error_pct.{name}'] = f'{worst:.6g}'
-        level = DiagnosticStatus.WARN if self.n_bad_models else DiagnosticStatus.OK
-        message = 'forecasting' if stage.n_forecasts else 'waiting for models and samples'
-        self.diag_pub.publish(diagnostic_array(self, values, level, message))
+        level, message, values = predictor_status(self.stage, self.n_bad_models,
+                                                  self.n_bad_samples, self.last_error)
+        self.diag_pub.publish(diagnostic_array(self, values, bytes([level]), message))
 
 
 def main(args=None):

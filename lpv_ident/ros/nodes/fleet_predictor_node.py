@@ -1,0 +1,95 @@
+"""
+The multi-engine predictor node: one k+p predictor per engine namespace, one process.
+
+For every engine of ``engines`` it subscribes ``<engine>/model`` and ``<engine>/sample``
+(both serialized, ``raw=True``) and publishes ``<engine>/forecast``, ``<engine>/forecast_error``
+and ``<engine>/diagnostics``: the topics, bytes and QoS of a one-engine ``predictor`` in that
+namespace. Parameters: ``engines``, ``horizon``, ``sample_period_s``, ``window``,
+``sample_durability``, ``diagnostics_period_s``. The per-engine work is
+:class:`lpv_ident.ros.fleet_stages.EnginePredictor`.
+"""
+
+from diagnostic_msgs.msg import DiagnosticArray
+from lpv_ident.ros.fleet_parameters import declare_engines
+from lpv_ident.ros.fleet_stages import EnginePredictor
+from lpv_ident.ros.messages import diagnostic_array
+from lpv_ident.ros.node_main import run
+from lpv_ident.ros.parameters import declare, declare_sample_durability, positive
+from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_QOS
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+
+class FleetPredictorNode(Node):
+    """Forecast every engine of the list from its own models and samples."""
+
+    NODE_NAME = 'fleet_predictor'
+
+    def __init__(self, **kwargs):
+        super().__init__(self.NODE_NAME, **kwargs)
+        engines = declare_engines(self)
+        horizon = declare(self, 'horizon', 5, 'Steps ahead p of the forecast (Eq. 20)',
+                          lambda v: None if isinstance(v, int) and 1 <= v <= 1000
+                          else 'must be in [1, 1000]')
+        sample_period_s = float(declare(self, 'sample_period_s', 0.02,
+                                        'Sample period (s), for time_from_start', positive,
+                                        dynamic=True))
+        window = declare(self, 'window', 2000,
+                         'Samples kept to pair models, samples and forecast targets',
+                         lambda v: None if isinstance(v, int) and v > horizon
+                         else 'must be an integer > horizon')
+        durability = declare_sample_durability(self)
+        period = declare(self, 'diagnostics_period_s', 1.0,
+                         'Period of the diagnostics message (s)', positive, dynamic=True)
+        self.engines = []
+        for namespace in engines:
+            engine = EnginePredictor(namespace, horizon, window, sample_period_s)
+            engine.stage.warm_up()
+            outputs = (self.create_publisher(JointTrajectory, f'{namespace}/forecast',
+                                             STREAM_QOS),
+                       self.create_publisher(JointState, f'{namespace}/forecast_error',
+                                             STREAM_QOS))
+            diag_pub = self.create_publisher(DiagnosticArray, f'{namespace}/diagnostics', 10)
+            self.create_subscription(Float64MultiArray, f'{namespace}/model',
+                                     self._callback(engine, engine.on_model, outputs),
+                                     MODEL_SUB_QOS, raw=True)
+            self.create_subscription(JointState, f'{namespace}/sample',
+                                     self._callback(engine, engine.on_sample, outputs),
+                                     sample_sub_qos(durability), raw=True)
+            self.engines.append((engine, diag_pub))
+        self.diag_timer = self.create_timer(float(period), self.publish_diagnostics)
+        self.get_logger().info(f'forecasting {len(self.engines)} engines, k+{horizon}')
+
+    @staticmethod
+    def _callback(engine: EnginePredictor, handle, outputs):
+        forecast_pub, error_pub = outputs
+
+        def on_message(raw: bytes) -> None:
+            try:
+                forecasts, errors = handle(raw)
+            except Exception as exc:  # noqa: B902 one engine's failure must not stop the others
+                engine.failures.record(exc)
+                return
+            for forecast in forecasts:
+                forecast_pub.publish(forecast)
+            for error in errors:
+                error_pub.publish(error)
+        return on_message
+
+    def publish_diagnostics(self) -> None:
+        """Publish each engine's counts and running forecast error statistics."""
+        for engine, diag_pub in self.engines:
+            level, message, values = engine.diagnostics()
+            name = self.resolve_topic_name(f'{engine.namespace}/predictor')
+            diag_pub.publish(diagnostic_array(self, values, bytes([level]), message, name))
+
+
+def main(args=None):
+    """Entry point: ``ros2 run lpv_ident fleet_predictor``."""
+    run(FleetPredictorNode, args)
+
+
+if __name__ == '__main__':
+    main()
