@@ -111,9 +111,20 @@ class FleetMonitor(Node):
         return taken
 
     def matched(self, consumers: int = 2) -> bool:
-        """Return whether every engine's sample topic has ``consumers`` subscriptions."""
-        return all(self.count_subscribers(self.resolve_topic_name(f'{e.namespace}/sample'))
-                   >= consumers for e in self.engines)
+        """
+        Return whether every engine's topics are wired up in the ROS graph.
+
+        ``consumers`` subscriptions on each sample topic (identifier, predictor, this monitor
+        when it measures latency), a model publisher and ``consumers - 1`` model subscriptions:
+        then no early model waits for discovery (which would show as latency).
+        """
+        for record in self.engines:
+            sample = self.resolve_topic_name(f'{record.namespace}/sample')
+            model = self.resolve_topic_name(f'{record.namespace}/model')
+            if (self.count_subscribers(sample) < consumers or self.count_publishers(model) < 1
+                    or self.count_subscribers(model) < consumers - 1):
+                return False
+        return True
 
     def engine_done(self, record: _EngineRecord) -> bool:
         """Return whether the engine's simulator is done and its samples and models handled."""

@@ -29,6 +29,7 @@ from typing import Dict, List, Optional
 from lpv_ident.ros import runner
 from lpv_ident.ros.fleet import chunks, FleetSpec, summary_table
 from lpv_ident.ros.fleet_monitor import FleetMonitor
+from lpv_ident.utils.params_file import load_ros_parameters
 from lpv_ident.utils.resources import config_dir
 from lpv_ident.utils.validation import InputError
 import rclpy
@@ -37,8 +38,6 @@ import yaml
 MODULES = {'fleet_identifier': 'lpv_ident.ros.nodes.fleet_identifier_node',
            'fleet_predictor': 'lpv_ident.ros.nodes.fleet_predictor_node',
            'fleet_simulator': 'lpv_ident.ros.nodes.fleet_simulator_node'}
-BASE_FILES = {'fleet_identifier': ('identifier.yaml',), 'fleet_predictor': (),
-              'fleet_simulator': ()}
 #: Stop order: sources first, so that the consumers see every sample sent.
 STOP_ORDER = ('fleet_simulator', 'fleet_identifier', 'fleet_predictor')
 
@@ -112,19 +111,22 @@ def process_parameters(spec: FleetSpec, args) -> Dict[str, dict]:
     """``{node name: ros__parameters}`` of every process: one of each role per engine group."""
     consumers = 2 + (0 if args.no_latency else 1)
     groups = chunks(spec.namespaces, args.engines_per_process)
+    # The shipped MLOS-ELM settings (config/identifier.yaml), shared by every engine.
+    identifier = load_ros_parameters(config_dir() / 'identifier.yaml', 'identifier')
     params = {}
     for i, group in enumerate(groups, start=1):
         suffix = f'_{i}' if len(groups) > 1 else ''
         sim = spec.simulator_parameters(group)
         sim.update(speed_up=float(args.speed_up), wait_for_subscribers=consumers,
                    exit_when_done=False, publish_signals=False)
-        ident = {'engines': list(group), 'publish_prior_error': bool(args.prior_error)}
+        ident = dict(identifier, engines=list(group), publish_prior_error=bool(args.prior_error))
         if args.state_dir:
             ident['state_dir'] = str(Path(args.state_dir).resolve())
         params[f'fleet_identifier{suffix}'] = ident
         params[f'fleet_predictor{suffix}'] = {'engines': list(group), 'horizon': args.horizon}
         params[f'fleet_simulator{suffix}'] = sim
-    return {name: {'ros__parameters': values} for name, values in params.items()}
+    # '/**/' matches the node in any namespace (--namespace moves the whole fleet).
+    return {f'/**/{name}': {'ros__parameters': values} for name, values in params.items()}
 
 
 class Fleet:
@@ -152,17 +154,15 @@ class Fleet:
 
     def _command(self, name: str) -> List[str]:
         role = name.rstrip('_0123456789')
-        cmd = [sys.executable, '-m', MODULES[role], '--ros-args', '-r', f'__node:={name}']
-        for file_name in BASE_FILES[role]:
-            cmd += ['--params-file', str(config_dir() / file_name)]
-        cmd += ['--params-file', self._params_file.name]
+        cmd = [sys.executable, '-m', MODULES[role], '--ros-args', '-r', f'__node:={name}',
+               '--params-file', self._params_file.name]
         if self.args.namespace:
             cmd += ['-r', f'__ns:={self.args.namespace}']
         return cmd
 
     def start(self, interrupted: List[int]) -> None:
         """Start the consumers, wait until every engine's samples are subscribed, then sources."""
-        names = list(self.parameters)
+        names = [key.rsplit('/', 1)[-1] for key in self.parameters]
         for name in [n for n in names if not n.startswith('fleet_simulator')]:
             self._start(name)
         consumers = 2 + (0 if self.args.no_latency else 1)
@@ -183,11 +183,9 @@ class Fleet:
 
     def failed(self) -> Optional[str]:
         """Return a message if a node process died."""
-        for name, proc in self.processes.items():
-            code = proc.poll()
-            if code is not None:
-                return f'{name} exited with status {code}'
-        return None
+        dead = [(name, proc.returncode) for name, proc in self.processes.items()
+                if proc.poll() is not None]
+        return f'{dead[0][0]} exited with status {dead[0][1]}' if dead else None
 
     def stop(self) -> Dict[str, int]:
         """Stop the processes (simulators first); return their exit statuses."""
