@@ -23,7 +23,8 @@ from typing import Dict, Optional
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import bag
-from lpv_ident.ros.model_codec import decode_model, encode_model
+from lpv_ident.ros.cdr import MultiArrayReader
+from lpv_ident.ros.model_codec import encode_model, SerializedModelDecoder
 from lpv_ident.ros.sample_serialized import SerializedSampleDecoder
 from lpv_ident.ros.stages import ErrorStats, IdentifierStage, PredictorStage
 from lpv_ident.utils.validation import InputError
@@ -58,8 +59,13 @@ def find_topic(path, msgtype: str, suffix: str) -> str:
 
 
 def replay(path, stage: IdentifierStage, horizon: int = 5,
-           sample_topic: Optional[str] = None) -> ReplayResult:
-    """Run ``stage`` (and a predictor of ``horizon``) over the samples of the bag at ``path``."""
+           sample_topic: Optional[str] = None, keep_models: bool = True) -> ReplayResult:
+    """
+    Run ``stage`` (and a predictor of ``horizon``) over the samples of the bag at ``path``.
+
+    ``keep_models`` keeps every model's message data (``result.models``), to compare with the
+    recorded ones; without it the models are not encoded at all.
+    """
     topic = sample_topic or find_topic(path, JOINT_STATE, 'sample')
     predictor = PredictorStage(horizon=horizon)
     result = ReplayResult(sample_topic=topic)
@@ -74,8 +80,8 @@ def replay(path, stage: IdentifierStage, horizon: int = 5,
             continue
         predictor.add_sample(out.sample)
         if out.model is not None:
-            _, data = encode_model(out.model)
-            result.models[out.model.k] = data
+            if keep_models:
+                result.models[out.model.k] = encode_model(out.model)[1]
             # The predictor node sees the decoded message; decoding is exact (see model_codec).
             predictor.add_model(out.model)
     result.elapsed_s = time.perf_counter() - start
@@ -89,9 +95,9 @@ def recorded_models(path, model_topic: Optional[str] = None) -> Dict[int, np.nda
     """Return ``{k: data}`` of the model messages in the bag (decoded and checked)."""
     topic = model_topic or find_topic(path, MULTI_ARRAY, 'model')
     models = {}
+    decoder, reader = SerializedModelDecoder(), MultiArrayReader()   # straight from the bytes
     for message in bag.read_messages(path, topics=[topic]):
-        msg = bag.deserialize(message.rawdata, MULTI_ARRAY)
-        models[decode_model(msg).k] = np.asarray(msg.data, dtype=np.float64)
+        models[decoder.decode(message.rawdata).k] = reader.read(message.rawdata)[1].copy()
     return models
 
 

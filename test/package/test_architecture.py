@@ -26,7 +26,7 @@ ALLOWED = {
 #: Modules of ros/ that must run without rclpy (the offline replay uses them).
 ROS_FREE = ('ros/model_codec.py', 'ros/sample_codec.py', 'ros/stages.py', 'ros/bag.py',
             'ros/replay.py', 'ros/cdr.py', 'ros/sample_serialized.py', 'ros/node_status.py',
-            'ros/fleet.py', 'ros/fleet_stages.py')
+            'ros/fleet.py', 'ros/fleet_stages.py', 'ros/fleet_replay.py')
 ROS_PACKAGES = ('rclpy', 'rcl_interfaces', 'std_msgs', 'sensor_msgs', 'trajectory_msgs',
                 'diagnostic_msgs', 'rosgraph_msgs', 'builtin_interfaces')
 

@@ -1,0 +1,163 @@
+"""
+Replay a directory of bags (one per engine, say) in parallel, one bag per worker process.
+
+``replay_bag DIR`` finds the rosbag2 bags in ``DIR`` (its subdirectories with a
+``metadata.yaml``), replays each with :func:`lpv_ident.ros.replay.replay` in a pool of
+``--jobs`` processes and prints one combined report: per bag the samples, models, forecasts,
+replay speed, forecast errors and the model comparison with the bag, then the totals. A bag that
+cannot be read is reported and does not stop the others. ``replay_bag BAG`` (one bag) is the
+one-bag replay of :mod:`lpv_ident.ros.replay`.
+
+Each bag starts from the identifier parameters (``--params-file``) or, with ``--state-dir``,
+from ``<state-dir>/<bag name>.npz`` when that file exists (the fleet identifier's state files
+are named after the engines). Exit status: 0, 1 when a replayed model differs from the bag's,
+2 when a bag could not be replayed.
+"""
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import sys
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from lpv_ident.ros import bag, replay as one_bag
+from lpv_ident.utils.validation import InputError
+
+
+@dataclass
+class BagReport:
+    """What the replay of one bag gave (plain values: it crosses from a worker process)."""
+
+    name: str
+    samples: int = 0
+    rejected: int = 0
+    models: int = 0
+    forecasts: int = 0
+    scored: int = 0
+    replay_s: float = 0.0     # the identifier + predictor loop
+    wall_s: float = 0.0       # the whole bag: reading, replaying, comparing
+    compared: int = 0
+    different: int = 0
+    recorded: bool = False
+    errors_pct: Dict[str, Tuple[float, float]] = field(default_factory=dict)
+    problem: str = ''
+
+    @property
+    def rate(self) -> float:
+        """Return the samples per second of the replay loop."""
+        return self.samples / self.replay_s if self.replay_s > 0 else 0.0
+
+
+def find_bags(directory) -> List[Path]:
+    """Return the bags in ``directory`` (subdirectories holding a metadata.yaml), by name."""
+    root = Path(directory)
+    if not root.is_dir():
+        raise InputError(f'{root} is not a directory')
+    return sorted(p for p in root.iterdir() if (p / 'metadata.yaml').is_file())
+
+
+def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str] = None,
+               horizon: int = 5) -> BagReport:
+    """Replay one bag (in whichever process calls it) and compare with its recorded models."""
+    path = Path(path)
+    report = BagReport(path.name)
+    start = time.perf_counter()
+    try:
+        state = Path(state_dir) / f'{path.name}.npz' if state_dir else None
+        stage = one_bag.make_stage(params_file, str(state) if state and state.is_file()
+                                   else None)
+        has_models = any(kind == one_bag.MULTI_ARRAY and topic.rsplit('/', 1)[-1] == 'model'
+                         for topic, kind in bag.bag_topics(path).items())
+        result = one_bag.replay(path, stage, horizon, keep_models=has_models)
+        report.samples, report.rejected = result.n_samples, result.n_rejected
+        report.models = stage.n_models
+        report.forecasts, report.scored = result.n_forecasts, result.n_errors
+        report.replay_s = result.elapsed_s
+        if result.errors is not None:
+            report.errors_pct = {name: (float(mean), float(top)) for name, mean, top in zip(
+                result.errors.names, result.errors.mean_abs(), result.errors.max_abs)}
+        if has_models:
+            cmp = one_bag.compare_models(result.models, one_bag.recorded_models(path))
+            report.recorded = True
+            report.compared, report.different = cmp['compared'], len(cmp['different'])
+    except Exception as exc:  # noqa: B902 a broken bag is reported, the other bags go on
+        report.problem = f'{type(exc).__name__}: {exc}'
+    report.wall_s = time.perf_counter() - start
+    return report
+
+
+def replay_all(bags: Sequence[Path], jobs: int, params_file: Optional[str] = None,
+               state_dir: Optional[str] = None, horizon: int = 5) -> List[BagReport]:
+    """Replay ``bags``, ``jobs`` at a time in worker processes (1: in this process)."""
+    args = [(str(b), params_file, state_dir, horizon) for b in bags]
+    if jobs <= 1 or len(bags) <= 1:
+        return [replay_bag(*a) for a in args]
+    with ProcessPoolExecutor(max_workers=min(jobs, len(bags))) as pool:
+        return list(pool.map(replay_bag, *zip(*args)))
+
+
+def report_table(reports: Sequence[BagReport], wall_s: float, jobs: int) -> str:
+    """Return the combined report: one row per bag, then the totals."""
+    lines = [f'{"bag":>16s} {"samples":>8s} {"rejected":>8s} {"models":>7s} '
+             f'{"forecasts":>9s} {"samples/s":>10s} {"identical":>13s}  k+p mean |e| % (max)']
+    for r in reports:
+        if r.problem:
+            lines.append(f'{r.name:>16s}  FAILED: {r.problem}')
+            continue
+        same = f'{r.compared - r.different}/{r.compared}' if r.recorded else 'no models'
+        errors = ' '.join(f'{n} {m:.3f} ({x:.3f})' for n, (m, x) in r.errors_pct.items())
+        lines.append(f'{r.name:>16s} {r.samples:8d} {r.rejected:8d} {r.models:7d} '
+                     f'{r.forecasts:9d} {r.rate:10,.0f} {same:>13s}  {errors}')
+    good = [r for r in reports if not r.problem]
+    samples = sum(r.samples for r in good)
+    busy = sum(r.replay_s for r in good)
+    lines.append(f'{len(reports)} bags ({len(reports) - len(good)} failed), {samples} samples '
+                 f'in {wall_s:.2f} s on {jobs} worker(s): {samples / wall_s:,.0f} samples/s '
+                 f'in total, {samples / busy if busy else 0.0:,.0f} samples/s per worker in '
+                 f'the replay loop; models identical to the bags: '
+                 f'{sum(r.compared - r.different for r in good)}/'
+                 f'{sum(r.compared for r in good)}')
+    return '\n'.join(lines)
+
+
+def main(argv=None) -> int:
+    """Entry point ``replay_bag``: a directory of bags in parallel, or one bag."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    positional = [a for a in argv if not a.startswith('-')]
+    if not positional or not Path(positional[0]).is_dir() or (
+            Path(positional[0]) / 'metadata.yaml').is_file():
+        return one_bag.main(argv)
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('directory', help='directory of rosbag2 bags (one per subdirectory)')
+    parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
+                        help='worker processes (default: one per CPU)')
+    parser.add_argument('--params-file', default=str(Path('config') / 'identifier.yaml'),
+                        help='identifier parameters (those of the live run)')
+    parser.add_argument('--state-dir', default='',
+                        help='start each bag from <state-dir>/<bag name>.npz when present')
+    parser.add_argument('--horizon', type=int, default=5)
+    args = parser.parse_args(argv)
+    try:
+        bags = find_bags(args.directory)
+    except InputError as exc:
+        print(f'replay_bag: {exc}', file=sys.stderr)
+        return 2
+    if not bags:
+        print(f'replay_bag: no bags (subdirectories with metadata.yaml) in {args.directory}',
+              file=sys.stderr)
+        return 2
+    start = time.perf_counter()
+    reports = replay_all(bags, args.jobs, args.params_file or None, args.state_dir or None,
+                         args.horizon)
+    print(report_table(reports, time.perf_counter() - start, max(1, min(args.jobs,
+                                                                        len(bags)))))
+    if any(r.problem for r in reports):
+        return 2
+    return 1 if any(r.different for r in reports) else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,95 @@
+"""Replay of a directory of bags in worker processes: combined report, isolation, exit status."""
+
+from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.mlos_elm import MLOSELM
+from lpv_ident.ros import bag, fleet_replay, replay
+from lpv_ident.ros.cdr import MultiArrayWriter
+from lpv_ident.ros.model_codec import encode_model
+from lpv_ident.ros.sample_serialized import SerializedSampleDecoder, SerializedSampleEncoder
+from lpv_ident.ros.stages import IdentifierStage
+import pytest
+from sample_rows import engine_like_rows, ROW_NAMES
+
+
+def write_bag(path, seed, with_models=True, tamper=None):
+    """Write a bag of one engine's samples and (as a recorder stores them) its models."""
+    encoder = SerializedSampleEncoder(ROW_NAMES, stream_id=seed)
+    decoder = SerializedSampleDecoder()
+    stage = IdentifierStage(MLOSELM(IdentifierConfig()))
+    writer = None
+    with bag.BagWriter(path) as out:
+        out.add_topic(f'/{path.name}/sample', replay.JOINT_STATE)
+        if with_models:
+            out.add_topic(f'/{path.name}/model', replay.MULTI_ARRAY)
+        for k, row in enumerate(engine_like_rows(150, seed=seed)):
+            raw = encoder.encode(k, k * 20_000_000, row)
+            out.write(f'/{path.name}/sample', k, raw)
+            model = stage.process_serialized(raw, decoder).model
+            if with_models:
+                layout, data = encode_model(model)
+                if k == tamper:
+                    data[5] += 1e-12
+                writer = writer or MultiArrayWriter(layout)
+                out.write(f'/{path.name}/model', k, writer.serialize(data))
+
+
+@pytest.fixture
+def bags(tmp_path):
+    root = tmp_path / 'bags'
+    root.mkdir()
+    write_bag(root / 'engine01', seed=1)
+    write_bag(root / 'engine02', seed=2, with_models=False)
+    write_bag(root / 'engine03', seed=3, tamper=77)
+    (root / 'notes').mkdir()                         # not a bag: ignored
+    broken = root / 'engine04'
+    broken.mkdir()
+    (broken / 'metadata.yaml').write_text('rosbag2_bagfile_information: [not, a, bag]\n')
+    return root
+
+
+def rows_of(out):
+    return {line.split()[0]: line.split() for line in out.splitlines()
+            if line.strip().startswith('engine')}
+
+
+def test_a_directory_of_bags_replays_in_parallel_with_a_combined_report(bags, capsys):
+    assert [p.name for p in fleet_replay.find_bags(bags)] == ['engine01', 'engine02',
+                                                              'engine03', 'engine04']
+    assert fleet_replay.main([str(bags), '--jobs', '2', '--params-file', '']) == 2
+    out = capsys.readouterr().out
+    rows = rows_of(out)
+    assert rows['engine01'][:5] == ['engine01', '150', '0', '150', '150']
+    assert rows['engine01'][6] == '150/150'
+    assert rows['engine02'][6:8] == ['no', 'models']
+    assert rows['engine03'][6] == '149/150'
+    assert rows['engine04'][1] == 'FAILED:'
+    assert '4 bags (1 failed), 450 samples' in out and 'on 2 worker(s)' in out
+    assert 'models identical to the bags: 299/300' in out
+
+
+def test_parallel_and_sequential_replays_agree_and_match_the_one_bag_replay(bags):
+    for name in ('engine03', 'engine04'):
+        for item in (bags / name).iterdir():
+            item.unlink()
+        (bags / name).rmdir()
+    found = fleet_replay.find_bags(bags)
+    parallel = fleet_replay.replay_all(found, jobs=2)
+    sequential = fleet_replay.replay_all(found, jobs=1)
+    for a, b in zip(parallel, sequential):
+        assert (a.name, a.samples, a.models, a.forecasts, a.scored, a.compared, a.different,
+                a.errors_pct, a.problem) == (b.name, b.samples, b.models, b.forecasts,
+                                             b.scored, b.compared, b.different,
+                                             b.errors_pct, b.problem)
+    alone = replay.replay(found[0], IdentifierStage(MLOSELM(IdentifierConfig())))
+    assert parallel[0].scored == alone.n_errors == 145
+    means = dict(zip(alone.errors.names, alone.errors.mean_abs()))
+    assert {n: m for n, (m, _) in parallel[0].errors_pct.items()} == means
+    assert fleet_replay.main([str(bags), '--jobs', '2', '--params-file', '']) == 0
+
+
+def test_one_bag_is_the_one_bag_replay(bags, capsys):
+    assert fleet_replay.main([str(bags / 'engine01'), '--params-file', '']) == 0
+    out = capsys.readouterr().out
+    assert 'replayed 150 samples from /engine01/sample' in out
+    assert '150/150 bit-identical' in out
+    assert fleet_replay.main([str(bags / 'engine03'), '--params-file', '']) == 1
