@@ -110,19 +110,20 @@ class FleetMonitor(Node):
                     taken += 1
         return taken
 
-    def matched(self, consumers: int = 2) -> bool:
+    def matched(self, sample_readers: int, model_readers: int) -> bool:
         """
         Return whether every engine's topics are wired up in the ROS graph.
 
-        ``consumers`` subscriptions on each sample topic (identifier, predictor, this monitor
-        when it measures latency), a model publisher and ``consumers - 1`` model subscriptions:
-        then no early model waits for discovery (which would show as latency).
+        ``sample_readers`` subscriptions on each sample topic (identifier, predictor, this
+        monitor when it measures latency), a model publisher and ``model_readers`` model
+        subscriptions: then no early model waits for discovery (which would show as latency).
         """
         for record in self.engines:
             sample = self.resolve_topic_name(f'{record.namespace}/sample')
             model = self.resolve_topic_name(f'{record.namespace}/model')
-            if (self.count_subscribers(sample) < consumers or self.count_publishers(model) < 1
-                    or self.count_subscribers(model) < consumers - 1):
+            if (self.count_subscribers(sample) < sample_readers
+                    or self.count_publishers(model) < 1
+                    or self.count_subscribers(model) < model_readers):
                 return False
         return True
 

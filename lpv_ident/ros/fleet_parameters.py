@@ -1,5 +1,5 @@
 """
-Parameters of the multi-engine nodes: the engine list and configuration dataclasses.
+Parameters of the multi-engine nodes: the engine list, configuration dataclasses, the predictor.
 
 ``engines`` lists the engine namespaces a node serves (relative to the node's namespace, or
 absolute). A configuration dataclass (IdentifierConfig, SimulatorConfig) is declared field by
@@ -8,10 +8,10 @@ of every field under its key (``engine01.altitude_m``), defaulting to the shared
 """
 
 from dataclasses import fields
-from typing import Tuple
+from typing import Optional, Tuple
 
 from lpv_ident.ros.fleet import check_engines, parameter_key
-from lpv_ident.ros.parameters import declare, ParameterError
+from lpv_ident.ros.parameters import declare, ParameterError, positive
 from lpv_ident.utils.validation import InputError
 
 
@@ -51,3 +51,26 @@ def declare_config(node, config_class, what: str, namespace: str = '', shared=No
              for k, v in values.items()})
     except (InputError, TypeError) as exc:
         raise ParameterError(f'{what} parameters: {exc}') from exc
+
+
+def declare_predictor(node, sample_period_s: Optional[float] = None) -> Tuple[int, int, float]:
+    """
+    Declare the predictor settings; return ``(horizon, window, sample_period_s)``.
+
+    A node that knows the sample period already (the identifier's ``sample_period_s``) passes
+    it instead of declaring it again.
+    """
+    horizon = declare(node, 'horizon', 5, 'Steps ahead p of the forecast (Eq. 20)',
+                      lambda v: None if isinstance(v, int) and 1 <= v <= 1000
+                      else 'must be in [1, 1000]')
+    if sample_period_s is None:
+        sample_period_s = float(declare(node, 'sample_period_s', 0.02,
+                                        'Sample period (s), for time_from_start', positive,
+                                        dynamic=True))
+    # 5 s per engine at 50 Hz (the one-engine predictor keeps 2000): a fleet's windows are what
+    # the garbage collector scans, and 32 engines x 2000 samples take ~20 ms a full pass.
+    window = declare(node, 'window', 250,
+                     'Samples kept per engine to pair models, samples and forecast targets',
+                     lambda v: None if isinstance(v, int) and v > horizon
+                     else 'must be an integer > horizon')
+    return horizon, window, sample_period_s

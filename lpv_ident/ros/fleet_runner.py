@@ -4,8 +4,9 @@ Run a fleet: N engines in their own namespaces on a few multi-engine processes, 
 ``run_pipeline --engines N`` (or ``--fleet FILE``) starts, per group of
 ``--engines-per-process`` engines, one ``fleet_identifier``, one ``fleet_predictor`` and one
 ``fleet_simulator`` process (consumers first, the simulators once every engine's sample topic
-is matched), follows the engines through their diagnostics with a
-:class:`~lpv_ident.ros.fleet_monitor.FleetMonitor` and prints the fleet summary: per engine and
+is matched; ``--combined``: the predictor stages inside the identifier process), follows the
+engines through their diagnostics with a :class:`~lpv_ident.ros.fleet_monitor.FleetMonitor`
+and prints the fleet summary: per engine and
 in total the samples, models, forecasts, loss, sample -> model latency and forecast errors.
 Without ``--engines`` and ``--fleet`` it is the one-engine runner (:mod:`lpv_ident.ros.runner`).
 
@@ -24,7 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 from lpv_ident.ros import runner
 from lpv_ident.ros.fleet import chunks, FleetSpec, summary_table
@@ -75,6 +76,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="ROS_DOMAIN_ID (default: the environment's, else 0)")
     parser.add_argument('--state-dir', default='',
                         help='identifier state files, one per engine (restored when present)')
+    parser.add_argument('--combined', action='store_true',
+                        help='identifier and predictor stages in one process per engine group '
+                             '(fed in-process: two fewer message hops per sample)')
     parser.add_argument('--prior-error', action='store_true',
                         help="publish every engine's prior_error topic (off in a fleet)")
     parser.add_argument('--no-latency', action='store_true',
@@ -107,9 +111,15 @@ def fleet_spec(args) -> FleetSpec:
     return FleetSpec.spread(args.engines, defaults)
 
 
+def readers(args) -> Tuple[int, int]:
+    """Subscriptions of each engine's sample and model topics the runner waits for."""
+    monitor = 0 if args.no_latency else 1
+    return (1 if args.combined else 2) + monitor, (0 if args.combined else 1) + monitor
+
+
 def process_parameters(spec: FleetSpec, args) -> Dict[str, dict]:
     """``{node name: ros__parameters}`` of every process: one of each role per engine group."""
-    consumers = 2 + (0 if args.no_latency else 1)
+    consumers = readers(args)[0]
     groups = chunks(spec.namespaces, args.engines_per_process)
     # The shipped MLOS-ELM settings (config/identifier.yaml), shared by every engine.
     identifier = load_ros_parameters(config_dir() / 'identifier.yaml', 'identifier')
@@ -122,8 +132,12 @@ def process_parameters(spec: FleetSpec, args) -> Dict[str, dict]:
         ident = dict(identifier, engines=list(group), publish_prior_error=bool(args.prior_error))
         if args.state_dir:
             ident['state_dir'] = str(Path(args.state_dir).resolve())
+        if args.combined:
+            ident.update(forecast=True, horizon=args.horizon)
+        else:
+            params[f'fleet_predictor{suffix}'] = {'engines': list(group),
+                                                  'horizon': args.horizon}
         params[f'fleet_identifier{suffix}'] = ident
-        params[f'fleet_predictor{suffix}'] = {'engines': list(group), 'horizon': args.horizon}
         params[f'fleet_simulator{suffix}'] = sim
     # '/**/' matches the node in any namespace (--namespace moves the whole fleet).
     return {f'/**/{name}': {'ros__parameters': values} for name, values in params.items()}
@@ -165,9 +179,8 @@ class Fleet:
         names = [key.rsplit('/', 1)[-1] for key in self.parameters]
         for name in [n for n in names if not n.startswith('fleet_simulator')]:
             self._start(name)
-        consumers = 2 + (0 if self.args.no_latency else 1)
         deadline = time.monotonic() + 120.0 + 2.0 * len(self.spec.namespaces)
-        while not self.monitor.matched(consumers) and not interrupted:
+        while not self.monitor.matched(*readers(self.args)) and not interrupted:
             problem = self.failed()
             if problem or time.monotonic() > deadline:
                 raise InputError(problem or 'the identifiers/predictors never subscribed')

@@ -171,6 +171,8 @@ class EngineIdentifier:
         self._since_save = 0
         self.rejected_seen = 0
         self.failures = Failures()
+        #: The model of the last sample (None when it gave none), for an in-process predictor.
+        self.last_model = None
 
     def _move_aside(self, path: str) -> None:
         try:
@@ -183,6 +185,7 @@ class EngineIdentifier:
     def on_sample(self, raw: bytes) -> Tuple[Optional[bytes], Optional[bytes]]:
         """Identify one serialized sample; return the model and a-priori error bytes (or None)."""
         out = self.stage.process_serialized(raw, self.decoder)
+        self.last_model = out.model
         if not out.accepted:
             return None, None
         model = self.model_bytes(out.model) if out.model is not None else None
@@ -277,6 +280,10 @@ class EnginePredictor:
             self.n_bad_models += 1
             self.last_error = f'model rejected: {exc}'
             return [], []
+        return self._serialize(*self.stage.add_model(model))
+
+    def add_model(self, model) -> Tuple[List[bytes], List[bytes]]:
+        """Take a model handed over in-process (an identifier stage of the same process)."""
         return self._serialize(*self.stage.add_model(model))
 
     def _writers_of(self, names: Tuple[str, ...]):

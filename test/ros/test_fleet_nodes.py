@@ -5,7 +5,8 @@ One identifier and one predictor process serve three engines fed by the test; on
 stream restarts and gets bad samples, another's state file is unreadable, and the third must
 come out bit for bit as if it ran alone. The multi-engine simulator must send each engine the
 flight it was given. Two fleets started by two runners (separate process groups) in one domain
-with the same engine names under different namespaces must not exchange a single message.
+with the same engine names under different namespaces (one of them with the predictors inside
+the identifier process) must not exchange a single message.
 """
 
 import os
@@ -231,7 +232,7 @@ def test_two_fleets_in_one_domain_exchange_no_message(tmp_path):
     models = {t: probe.collect(Float64MultiArray, f'{t}/model', MODEL_SUB_QOS) for t in topics}
     runs = [start_fleet(tmp_path, 'fleet_a', domain, '--duration', '3', '--speed-up', '3'),
             start_fleet(tmp_path, 'fleet_b', domain, '--duration', '3', '--speed-up', '3',
-                        '--altitude', '3000')]
+                        '--altitude', '3000', '--combined')]
     publishers = dict.fromkeys(topics, 0)   # the most sample publishers seen per engine
 
     def all_models():
@@ -247,16 +248,17 @@ def test_two_fleets_in_one_domain_exchange_no_message(tmp_path):
         for proc, _ in runs:
             stop_group(proc)
         probe.close()
-    for proc, log in runs:
+    for (proc, log), processes in zip(runs, (3, 2)):   # fleet_b: --combined
         out = log.read_text()
         assert proc.returncode == 0, out
-        assert 'fleet of 2 engines on 3 processes' in out
+        assert f'fleet of 2 engines on {processes} processes' in out
         rows = [line.split() for line in out.splitlines() if line.strip().startswith(
             ('engine0', 'total'))]
         assert [r[:5] for r in rows] == [['engine01', '151', '151', '151', '0'],
                                          ['engine02', '151', '151', '151', '0'],
                                          ['total', '(2)', '302', '302', '302']], out
-        assert 'fleet_simulator 0, fleet_identifier 0, fleet_predictor 0' in out
+        assert ('fleet_simulator 0, fleet_identifier 0, fleet_predictor 0' if processes == 3
+                else 'fleet_simulator 0, fleet_identifier 0\n') in out
     assert publishers == dict.fromkeys(topics, 1)
     stream_ids = {t: {m.position[1] for m in samples[t]} for t in topics}
     assert all(len(ids) == 1 for ids in stream_ids.values())

@@ -7,17 +7,22 @@ and publishes ``<engine>/model``, ``<engine>/prior_error`` (``publish_prior_erro
 ``identifier`` in that namespace. Parameters: ``engines``, every IdentifierConfig field (shared
 by the engines), ``state_dir`` (one state file per engine, ``<state_dir>/<engine key>.npz``;
 '' = none), ``load_state``, ``save_every``, ``model_history_depth``, ``publish_prior_error``,
-``sample_durability``, ``diagnostics_period_s``. The per-engine work is
-:class:`lpv_ident.ros.fleet_stages.EngineIdentifier`.
+``sample_durability``, ``diagnostics_period_s``, and ``forecast`` (false; true also runs each
+engine's predictor here, fed in-process, with the predictor's ``horizon`` and ``window``
+(the sample period is the identifier's), publishing ``<engine>/forecast`` and
+``<engine>/forecast_error``: two of the three hops between the roles are saved). The
+per-engine work is :class:`lpv_ident.ros.fleet_stages.EngineIdentifier` (and
+``EnginePredictor``).
 """
 
 from pathlib import Path
+from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.ros.fleet import parameter_key
-from lpv_ident.ros.fleet_parameters import declare_config, declare_engines
-from lpv_ident.ros.fleet_stages import EngineIdentifier
+from lpv_ident.ros.fleet_parameters import declare_config, declare_engines, declare_predictor
+from lpv_ident.ros.fleet_stages import EngineIdentifier, EnginePredictor
 from lpv_ident.ros.messages import diagnostic_array
 from lpv_ident.ros.node_main import run
 from lpv_ident.ros.parameters import declare, declare_sample_durability, non_negative, positive
@@ -25,6 +30,7 @@ from lpv_ident.ros.qos import model_pub_qos, sample_sub_qos, STREAM_QOS
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
 
 
 class FleetIdentifierNode(Node):
@@ -52,9 +58,14 @@ class FleetIdentifierNode(Node):
                                 'Publish the a-priori error of every training pair')
         period = declare(self, 'diagnostics_period_s', 1.0,
                          'Period of the diagnostics message (s)', positive, dynamic=True)
+        forecast = declare(self, 'forecast', False,
+                           "Also run each engine's predictor here, fed in-process (no sample "
+                           'or model hop to a predictor process)')
+        predictor_settings = declare_predictor(self, config.sample_period_s) if (
+            forecast) else None
         if state_dir:
             Path(state_dir).mkdir(parents=True, exist_ok=True)
-        self.engines = []
+        self.engines, self.predictors = [], []
         for namespace in engines:
             state_file = str(Path(state_dir) / f'{parameter_key(namespace)}.npz') if (
                 state_dir) else ''
@@ -69,8 +80,17 @@ class FleetIdentifierNode(Node):
             prior_pub = self.create_publisher(JointState, f'{namespace}/prior_error',
                                               STREAM_QOS) if publish_prior else None
             diag_pub = self.create_publisher(DiagnosticArray, f'{namespace}/diagnostics', 10)
+            predictor = None
+            if forecast:
+                engine_predictor = EnginePredictor(namespace, *predictor_settings)
+                engine_predictor.stage.warm_up()
+                predictor = (engine_predictor, self.create_publisher(
+                    JointTrajectory, f'{namespace}/forecast', STREAM_QOS), self.create_publisher(
+                    JointState, f'{namespace}/forecast_error', STREAM_QOS))
+                self.predictors.append((engine_predictor, diag_pub))
             self.create_subscription(JointState, f'{namespace}/sample',
-                                     self._sample_callback(engine, model_pub, prior_pub),
+                                     self._sample_callback(engine, model_pub, prior_pub,
+                                                           predictor),
                                      sample_sub_qos(durability), raw=True)
             restored = engine.restored_model()
             if restored is not None:   # offered to late joiners at once (transient local)
@@ -80,7 +100,8 @@ class FleetIdentifierNode(Node):
         self.get_logger().info(f'identifying {len(self.engines)} engines')
 
     @staticmethod
-    def _sample_callback(engine: EngineIdentifier, model_pub, prior_pub):
+    def _sample_callback(engine: EngineIdentifier, model_pub, prior_pub,
+                         predictor: Optional[tuple]):
         def on_sample(raw: bytes) -> None:
             try:
                 model, prior = engine.on_sample(raw)
@@ -91,14 +112,29 @@ class FleetIdentifierNode(Node):
                 model_pub.publish(model)
             if prior is not None and prior_pub is not None:
                 prior_pub.publish(prior)
+            if predictor is not None:
+                stage, forecast_pub, error_pub = predictor
+                try:
+                    forecasts, errors = stage.on_sample(raw)
+                    if engine.last_model is not None:
+                        more = stage.add_model(engine.last_model)
+                        forecasts, errors = forecasts + more[0], errors + more[1]
+                except Exception as exc:  # noqa: B902 as above
+                    stage.failures.record(exc)
+                    return
+                for message in forecasts:
+                    forecast_pub.publish(message)
+                for message in errors:
+                    error_pub.publish(message)
         return on_sample
 
     def publish_diagnostics(self) -> None:
-        """Publish each engine's counters, rejections and covariance health."""
-        for engine, diag_pub in self.engines:
-            level, message, values = engine.diagnostics()
-            name = self.resolve_topic_name(f'{engine.namespace}/identifier')
-            diag_pub.publish(diagnostic_array(self, values, bytes([level]), message, name))
+        """Publish each engine's counters, rejections and covariance health (and forecasts)."""
+        for role, engines in (('identifier', self.engines), ('predictor', self.predictors)):
+            for engine, diag_pub in engines:
+                level, message, values = engine.diagnostics()
+                name = self.resolve_topic_name(f'{engine.namespace}/{role}')
+                diag_pub.publish(diagnostic_array(self, values, bytes([level]), message, name))
 
     def destroy_node(self):
         """Save every engine's state (when configured); one failure does not stop the rest."""

@@ -4,13 +4,13 @@ The multi-engine predictor node: one k+p predictor per engine namespace, one pro
 For every engine of ``engines`` it subscribes ``<engine>/model`` and ``<engine>/sample``
 (both serialized, ``raw=True``) and publishes ``<engine>/forecast``, ``<engine>/forecast_error``
 and ``<engine>/diagnostics``: the topics, bytes and QoS of a one-engine ``predictor`` in that
-namespace. Parameters: ``engines``, ``horizon``, ``sample_period_s``, ``window``,
+namespace. Parameters: ``engines``, ``horizon``, ``sample_period_s``, ``window`` (250),
 ``sample_durability``, ``diagnostics_period_s``. The per-engine work is
 :class:`lpv_ident.ros.fleet_stages.EnginePredictor`.
 """
 
 from diagnostic_msgs.msg import DiagnosticArray
-from lpv_ident.ros.fleet_parameters import declare_engines
+from lpv_ident.ros.fleet_parameters import declare_engines, declare_predictor
 from lpv_ident.ros.fleet_stages import EnginePredictor
 from lpv_ident.ros.messages import diagnostic_array
 from lpv_ident.ros.node_main import run
@@ -30,16 +30,7 @@ class FleetPredictorNode(Node):
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
         engines = declare_engines(self)
-        horizon = declare(self, 'horizon', 5, 'Steps ahead p of the forecast (Eq. 20)',
-                          lambda v: None if isinstance(v, int) and 1 <= v <= 1000
-                          else 'must be in [1, 1000]')
-        sample_period_s = float(declare(self, 'sample_period_s', 0.02,
-                                        'Sample period (s), for time_from_start', positive,
-                                        dynamic=True))
-        window = declare(self, 'window', 2000,
-                         'Samples kept to pair models, samples and forecast targets',
-                         lambda v: None if isinstance(v, int) and v > horizon
-                         else 'must be an integer > horizon')
+        horizon, window, sample_period_s = declare_predictor(self)
         durability = declare_sample_durability(self)
         period = declare(self, 'diagnostics_period_s', 1.0,
                          'Period of the diagnostics message (s)', positive, dynamic=True)
