@@ -60,6 +60,7 @@ from lpv_ident.ros.stages import IdentifierStage, PredictorStage  # noqa: E402
 from lpv_ident.utils.params_file import load_ros_parameters  # noqa: E402
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
 import yaml  # noqa: E402
 
 CONFIG = REPO / 'config'
@@ -83,11 +84,13 @@ class Run:
     cpu_cores: float = 0.0          # all roles, during the run
     rss_mb: Dict[str, float] = field(default_factory=dict)   # per role, summed
     processes: int = 0
+    drained: bool = False           # everything arrived before the deadline
 
     @property
     def holds(self) -> bool:
         """Zero loss and every engine's p99 within the target."""
-        return not any(self.lost.values()) and self.p99_worst_ms <= P99_TARGET_MS
+        return (self.drained and not any(self.lost.values())
+                and self.p99_worst_ms <= P99_TARGET_MS)
 
 
 def rss_mb(pid: int) -> float:
@@ -157,7 +160,9 @@ def run(kind: str, engines: int, rate_hz: float, seconds: float, domain: int,
     result = Run(label, engines, rate_hz, samples=int(rate_hz * seconds))
     n = result.samples
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
+    # Ctrl-C stays a KeyboardInterrupt here (the finally below stops the node processes).
+    rclpy.init(context=context, domain_id=domain,
+               signal_handler_options=SignalHandlerOptions.NO)
     monitor = FleetMonitor(namespaces, latency=True, forecasts=True, context=context,
                            name='bench_probe')
     with tempfile.TemporaryDirectory() as tmp:
@@ -189,6 +194,7 @@ def run(kind: str, engines: int, rate_hz: float, seconds: float, domain: int,
                 if all(len(r.model_recv_ns) >= n and r.forecasts >= n
                        and r.count('identifier', 'messages') == n
                        and r.count('predictor', 'forecasts') == n for r in records):
+                    result.drained = True
                     break
             cpu_end = {name: cpu_s(p.pid) for name, p in procs.items() if p.poll() is None}
             wall = time.monotonic() - wall_start if cpu_start else float('nan')
@@ -233,17 +239,31 @@ def run(kind: str, engines: int, rate_hz: float, seconds: float, domain: int,
     return result
 
 
+def consumers_us(r: Run) -> float:
+    """CPU per sample of identifier + predictor (one process with --combined)."""
+    return r.cpu_us.get('identifier', float('nan')) + r.cpu_us.get('predictor', 0.0)
+
+
 def print_run(r: Run, reference: Run = None) -> None:
     """One table line (and, with a reference, the CPU ratios)."""
-    cpu = ' / '.join(f'{r.cpu_us.get(role, float("nan")):6.0f}' for role in ROLES)
+    def us(role):
+        value = r.cpu_us.get(role, float('nan'))
+        return '-' if (role == 'predictor' and r.processes and not value) else f'{value:.0f}'
     rss = sum(r.rss_mb.values())
+    lost = '/'.join(str(r.lost.get(key, '?')) for key in ('samples', 'models', 'forecasts'))
+    if not r.drained:
+        lost += ' (still arriving at the deadline)'
+    total = sum(r.cpu_us.get(role, 0.0) for role in ROLES)
     line = (f'{r.label:24s} {r.engines:4d} x {r.rate_hz:5.0f} Hz {r.processes:3d} proc  lost '
-            f'{r.lost["samples"]}/{r.lost["models"]}/{r.lost["forecasts"]}  p50/p99/worst '
-            f'{r.p50_ms:6.2f}/{r.p99_ms:6.2f}/{r.p99_worst_ms:6.2f} ms  CPU us/sample {cpu}  '
-            f'{r.cpu_cores:4.2f} cores  RSS {rss:6.0f} MB')
+            f'{lost}  p50/p99/worst {r.p50_ms:6.2f}/{r.p99_ms:6.2f}/{r.p99_worst_ms:6.2f} ms  '
+            f'CPU us/sample sim {us("simulator")} ident {us("identifier")} pred '
+            f'{us("predictor")} all {total:.0f}  {r.cpu_cores:4.2f} cores  RSS {rss:4.0f} MB')
     if reference is not None and reference.cpu_us:
-        ratios = ' / '.join(f'{r.cpu_us[role] / reference.cpu_us[role]:5.2f}' for role in ROLES)
-        line += f'  CPU vs {reference.label}: {ratios}'
+        ref_total = sum(reference.cpu_us.get(role, 0.0) for role in ROLES)
+        line += (f'  vs {reference.label}: sim '
+                 f'{r.cpu_us["simulator"] / reference.cpu_us["simulator"]:.2f}x, ident+pred '
+                 f'{consumers_us(r) / consumers_us(reference):.2f}x, all '
+                 f'{total / ref_total:.2f}x')
     print(line, flush=True)
 
 
@@ -394,7 +414,8 @@ def main(argv=None) -> int:
     for key in ('fleet', 'combined'):
         fleet_run = runs[key]
         suites_mb = args.engines * sum(one.rss_mb.values())
-        ratios = ' / '.join(f'{fleet_run.cpu_us[r] / one.cpu_us[r]:.2f}' for r in ROLES)
+        ratios = (f'sim {fleet_run.cpu_us["simulator"] / one.cpu_us["simulator"]:.2f}x, '
+                  f'ident+pred {consumers_us(fleet_run) / consumers_us(one):.2f}x')
         print(f'  {fleet_run.label}: CPU per sample vs the suite @ 50 Hz {ratios}; RSS '
               f'{sum(fleet_run.rss_mb.values()):.0f} MB vs {args.engines} one-engine suites '
               f'{suites_mb:.0f} MB ({sum(fleet_run.rss_mb.values()) / suites_mb:.3f}x)',

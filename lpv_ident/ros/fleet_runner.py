@@ -159,6 +159,10 @@ class Fleet:
             self.env['ROS_DOMAIN_ID'] = str(args.domain_id)
         self.env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         self.processes: Dict[str, subprocess.Popen] = {}
+        if self.env.get('ROS_DISCOVERY_SERVER'):
+            # A discovery-server client learns only the endpoints matching its own; the monitor
+            # checks the whole fleet's graph (the nodes stay plain clients).
+            os.environ['ROS_SUPER_CLIENT'] = 'true'
         self.context = rclpy.Context()
         ros_args = ['--ros-args', '-r', f'__ns:={args.namespace}'] if args.namespace else []
         rclpy.init(args=['fleet_runner', *ros_args], context=self.context,
