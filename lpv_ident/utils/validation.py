@@ -34,7 +34,7 @@ def as_array(name: str, value, shape: Union[ShapeSpec, int, None] = None,
                 e is not None and e != a for e, a in zip(expected, arr.shape)):
             shown = tuple('any' if e is None else e for e in expected)
             raise InputError(f'{name} must have shape {shown}, got {arr.shape}')
-    if finite and not np.all(np.isfinite(arr)):
+    if finite and not np.isfinite(arr).all():
         raise InputError(f'{name} must be finite, got {arr.tolist()!r}')
     return arr
 
