@@ -85,6 +85,7 @@ class Run:
     rss_mb: Dict[str, float] = field(default_factory=dict)   # per role, summed
     processes: int = 0
     drained: bool = False           # everything arrived before the deadline
+    load: tuple = ()                # 1-minute load before and after the run
 
     @property
     def holds(self) -> bool:
@@ -153,9 +154,22 @@ def suite_processes(kind: str, namespaces, rate_hz: float, seconds: float, domai
     return out
 
 
+#: Wait before each run until the 1-minute load is below this (0: do not wait).
+QUIET = {'load': 0.0}
+
+
+def wait_quiet() -> float:
+    """Wait (up to 30 min) for the load QUIET asks; return the load then."""
+    deadline = time.monotonic() + 1800
+    while QUIET['load'] and load_1min() >= QUIET['load'] and time.monotonic() < deadline:
+        time.sleep(10)
+    return load_1min()
+
+
 def run(kind: str, engines: int, rate_hz: float, seconds: float, domain: int,
         label: str) -> Run:
     """One run: start consumers, wait for the graph, start the sources, measure until done."""
+    load_before = wait_quiet()
     namespaces = [f'engine{i:02d}' for i in range(1, engines + 1)]
     result = Run(label, engines, rate_hz, samples=int(rate_hz * seconds))
     n = result.samples
@@ -207,6 +221,7 @@ def run(kind: str, engines: int, rate_hz: float, seconds: float, domain: int,
             monitor.destroy_node()
             rclpy.try_shutdown(context=context)
     result.processes = len(procs)
+    result.load = (load_before, load_1min())
     lost = {'samples': 0, 'models': 0, 'forecasts': 0}
     latencies, worst = [], 0.0
     for r in monitor.engines:
@@ -257,7 +272,8 @@ def print_run(r: Run, reference: Run = None) -> None:
     line = (f'{r.label:24s} {r.engines:4d} x {r.rate_hz:5.0f} Hz {r.processes:3d} proc  lost '
             f'{lost}  p50/p99/worst {r.p50_ms:6.2f}/{r.p99_ms:6.2f}/{r.p99_worst_ms:6.2f} ms  '
             f'CPU us/sample sim {us("simulator")} ident {us("identifier")} pred '
-            f'{us("predictor")} all {total:.0f}  {r.cpu_cores:4.2f} cores  RSS {rss:4.0f} MB')
+            f'{us("predictor")} all {total:.0f}  {r.cpu_cores:4.2f} cores  RSS {rss:4.0f} MB  '
+            f'load {r.load[0]:.2f}->{r.load[1]:.2f}')
     if reference is not None and reference.cpu_us:
         ref_total = sum(reference.cpu_us.get(role, 0.0) for role in ROLES)
         line += (f'  vs {reference.label}: sim '
@@ -367,8 +383,10 @@ def main(argv=None) -> int:
     parser.add_argument('--bags', type=int, default=4)
     parser.add_argument('--quick', action='store_true', help='short runs (a smoke test)')
     parser.add_argument('--skip-replay', action='store_true')
+    parser.add_argument('--only-replay', action='store_true', help='the replay figures only')
     parser.add_argument('--wait-quiet', type=float, default=0.0,
-                        help='wait (up to 30 min) until the 1-minute load is below this')
+                        help='before each run wait (up to 30 min) until the 1-minute load is '
+                             'below this')
     parser.add_argument('--domain-id', type=int, default=1 + os.getpid() % 200)
     parser.add_argument('--json', default='', help='write the figures to this file')
     parser.add_argument('--sim-param', action='append', default=[], metavar='NAME=VALUE',
@@ -383,16 +401,16 @@ def main(argv=None) -> int:
     if args.quick:
         args.seconds, args.baseline_seconds, args.sweep_seconds = 10.0, 5.0, 8.0
         args.sweep = args.sweep[:1]
-    if args.wait_quiet:
-        deadline = time.monotonic() + 1800
-        while load_1min() >= args.wait_quiet and time.monotonic() < deadline:
-            time.sleep(15)
+    QUIET['load'] = args.wait_quiet
+    wait_quiet()
     load_start = load_1min()
     print(f'1-minute load at start: {load_start:.2f} (2 cores)', flush=True)
     total_hz = 50.0 * args.engines
     print('lost = samples/models/forecasts; CPU us per sample = simulator / identifier / '
           'predictor (per sample of every engine); RSS summed over the processes')
     runs = {}
+    if args.only_replay:
+        args.only_fleet = False
     if args.only_fleet:
         print_run(run(args.kind, args.engines, 50.0, args.seconds, args.domain_id,
                       f'{args.kind} {args.engines} x 50 Hz'))
@@ -407,11 +425,13 @@ def main(argv=None) -> int:
                f'fleet {args.engines} x 50 Hz', 'single_total'),
               ('combined', 'combined', args.engines, 50.0, args.seconds,
                f'combined {args.engines} x 50 Hz', 'single_total')]
+    if args.only_replay:
+        suites = []
     for key, kind, engines, rate, seconds, label, reference in suites:
         runs[key] = run(kind, engines, rate, seconds, args.domain_id, label)
         print_run(runs[key], runs.get(reference))
-    one = runs['single50']
-    for key in ('fleet', 'combined'):
+    one = runs.get('single50')
+    for key in ('fleet', 'combined') if one else ():
         fleet_run = runs[key]
         suites_mb = args.engines * sum(one.rss_mb.values())
         ratios = (f'sim {fleet_run.cpu_us["simulator"] / one.cpu_us["simulator"]:.2f}x, '
@@ -421,23 +441,26 @@ def main(argv=None) -> int:
               f'{suites_mb:.0f} MB ({sum(fleet_run.rss_mb.values()) / suites_mb:.3f}x)',
               flush=True)
     largest = {}
-    for key in ('fleet', 'combined'):
+    for key in ('fleet', 'combined') if one else ():
         largest[key] = args.engines if runs[key].holds else 0
-        for n in args.sweep:
-            if not largest[key] or n <= largest[key]:
-                continue
+        # Up from the target while it holds; down from it (halving) when the target fails.
+        steps = [n for n in args.sweep if n > args.engines] if largest[key] else [
+            n for n in (args.engines * 3 // 4, args.engines // 2, args.engines // 4) if n > 0]
+        for n in steps:
             runs[f'{key}{n}'] = sweep = run(key, n, 50.0, args.sweep_seconds, args.domain_id,
                                             f'{key} {n} x 50 Hz')
             print_run(sweep, runs['single_total'])
-            if not sweep.holds:
+            if sweep.holds:
+                largest[key] = max(largest[key], n)
+            if sweep.holds != bool(n > args.engines):
                 break
-            largest[key] = n
         print(f'{key}: largest fleet that held (zero loss, every engine p99 <= '
               f'{P99_TARGET_MS:g} ms): {largest[key] or "none"} engines x 50 Hz; load now '
               f'{load_1min():.2f}', flush=True)
     figures = {'load_start': load_start, 'runs': {k: vars(v) for k, v in runs.items()},
                'largest': largest}
     if not args.skip_replay:
+        wait_quiet()
         rep = replay_figures(args.jobs, args.bags)
         figures['replay'] = rep
         print(f'replay, one bag of {rep["samples"] // args.bags} samples, single process: '
