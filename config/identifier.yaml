@@ -2,7 +2,7 @@
 # Also read by the offline tools through lpv_ident.IdentifierConfig.from_yaml. Every field is
 # documented in docs/identifier.md; the values below were chosen on the project's own tuning
 # flights (docs/evaluation.md, "Tuning"), never on the paper's Table 1 cases.
-identifier:
+/**/identifier:
   ros__parameters:
     # Signals: x = states, u = inputs, y = [x, outputs]; alpha = scheduling_name (paper Eq. 3).
     state_names: [ng_pct, np_pct]

@@ -10,8 +10,9 @@ one-bag replay of :mod:`lpv_ident.ros.replay`.
 
 Each bag starts from the identifier parameters (``--params-file``) or, with ``--state-dir``,
 from ``<state-dir>/<bag name>.npz`` when that file exists (the fleet identifier's state files
-are named after the engines). Exit status: 0, 1 when a replayed model differs from the bag's,
-2 when a bag could not be replayed.
+are named after the engines). Exit status: 0, 1 when a replayed model differs from the bag's
+(a recorded model that does not decode, or that the replay did not give, counts as a
+difference: ``+n?`` in the table), 2 when a bag could not be replayed.
 """
 
 import argparse
@@ -41,6 +42,7 @@ class BagReport:
     wall_s: float = 0.0       # the whole bag: reading, replaying, comparing
     compared: int = 0
     different: int = 0
+    unmatched: int = 0        # recorded models not decodable or not replayed
     recorded: bool = False
     errors_pct: Dict[str, Tuple[float, float]] = field(default_factory=dict)
     problem: str = ''
@@ -60,15 +62,22 @@ def find_bags(directory) -> List[Path]:
 
 
 def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str] = None,
-               horizon: int = 5) -> BagReport:
-    """Replay one bag (in whichever process calls it) and compare with its recorded models."""
+               horizon: int = 5, node_params_file: Optional[str] = None) -> BagReport:
+    """
+    Replay one bag (in whichever process calls it) and compare with its recorded models.
+
+    ``node_params_file`` holds the identifier node's sequence guard bounds (as for one bag).
+    """
     path = Path(path)
     report = BagReport(path.name)
     start = time.perf_counter()
     try:
         state = Path(state_dir) / f'{path.name}.npz' if state_dir else None
-        stage = one_bag.make_stage(params_file, str(state) if state and state.is_file()
-                                   else None)
+        restored = bool(state and state.is_file())
+        stage = one_bag.make_stage(params_file, str(state) if restored else None,
+                                   one_bag.guard_settings(node_params_file))
+        # Models up to the restored state's last sample predate the replay: not compared.
+        restored_k = stage.guard.last_k if restored else None
         has_models = any(kind == one_bag.MULTI_ARRAY and topic.rsplit('/', 1)[-1] == 'model'
                          for topic, kind in bag.bag_topics(path).items())
         result = one_bag.replay(path, stage, horizon, keep_models=has_models)
@@ -80,9 +89,14 @@ def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str]
             report.errors_pct = {name: (float(mean), float(top)) for name, mean, top in zip(
                 result.errors.names, result.errors.mean_abs(), result.errors.max_abs)}
         if has_models:
-            cmp = one_bag.compare_models(result.models, one_bag.recorded_models(path))
+            recorded = one_bag.recorded_models(path)
+            if restored_k is not None:
+                for k in [k for k in recorded if k <= restored_k]:
+                    del recorded[k]
+            cmp = one_bag.compare_models(result.models, recorded)
             report.recorded = True
             report.compared, report.different = cmp['compared'], len(cmp['different'])
+            report.unmatched = cmp['undecodable'] + len(cmp['only_recorded'])
     except Exception as exc:  # noqa: B902 a broken bag is reported, the other bags go on
         report.problem = f'{type(exc).__name__}: {exc}'
     report.wall_s = time.perf_counter() - start
@@ -90,9 +104,10 @@ def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str]
 
 
 def replay_all(bags: Sequence[Path], jobs: int, params_file: Optional[str] = None,
-               state_dir: Optional[str] = None, horizon: int = 5) -> List[BagReport]:
+               state_dir: Optional[str] = None, horizon: int = 5,
+               node_params_file: Optional[str] = None) -> List[BagReport]:
     """Replay ``bags``, ``jobs`` at a time in worker processes (1: in this process)."""
-    args = [(str(b), params_file, state_dir, horizon) for b in bags]
+    args = [(str(b), params_file, state_dir, horizon, node_params_file) for b in bags]
     if jobs <= 1 or len(bags) <= 1:
         return [replay_bag(*a) for a in args]
     with ProcessPoolExecutor(max_workers=min(jobs, len(bags))) as pool:
@@ -108,6 +123,8 @@ def report_table(reports: Sequence[BagReport], wall_s: float, jobs: int) -> str:
             lines.append(f'{r.name:>16s}  FAILED: {r.problem}')
             continue
         same = f'{r.compared - r.different}/{r.compared}' if r.recorded else 'no models'
+        if r.unmatched:
+            same += f' +{r.unmatched}?'
         errors = ' '.join(f'{n} {m:.3f} ({x:.3f})' for n, (m, x) in r.errors_pct.items())
         lines.append(f'{r.name:>16s} {r.samples:8d} {r.rejected:8d} {r.models:7d} '
                      f'{r.forecasts:9d} {r.rate:10,.0f} {same:>13s}  {errors}')
@@ -136,6 +153,9 @@ def main(argv=None) -> int:
                         help='worker processes (default: one per CPU)')
     parser.add_argument('--params-file', default=str(Path('config') / 'identifier.yaml'),
                         help='identifier parameters (those of the live run)')
+    parser.add_argument('--node-params-file',
+                        default=str(Path('config') / 'identifier_node.yaml'),
+                        help='identifier node parameters: the sequence guard bounds')
     parser.add_argument('--state-dir', default='',
                         help='start each bag from <state-dir>/<bag name>.npz when present')
     parser.add_argument('--horizon', type=int, default=5)
@@ -151,12 +171,12 @@ def main(argv=None) -> int:
         return 2
     start = time.perf_counter()
     reports = replay_all(bags, args.jobs, args.params_file or None, args.state_dir or None,
-                         args.horizon)
+                         args.horizon, args.node_params_file or None)
     print(report_table(reports, time.perf_counter() - start, max(1, min(args.jobs,
                                                                         len(bags)))))
     if any(r.problem for r in reports):
         return 2
-    return 1 if any(r.different for r in reports) else 0
+    return 1 if any(r.different or r.unmatched for r in reports) else 0
 
 
 if __name__ == '__main__':
