@@ -85,8 +85,8 @@ class FleetMonitor(Node):
             self.engines.append(record)
             self._add(DiagnosticArray, f'{namespace}/diagnostics', record.on_diagnostics, 10)
             if latency:
-                self._add(JointState, f'{namespace}/sample', record.on_sample,
-                          sample_sub_qos('transient_local'), raw=True)
+                self._add(JointState, f'{namespace}/sample', record.on_sample, sample_sub_qos(),
+                          raw=True)
                 self._add(Float64MultiArray, f'{namespace}/model', record.on_model,
                           MODEL_SUB_QOS, raw=True)
             if forecasts:

@@ -1,76 +1,120 @@
 """
-Parameters of the multi-engine nodes: the engine list, configuration dataclasses, the predictor.
+Parameters of the multi-engine nodes, as :class:`~lpv_ident.ros.parameters.Spec` objects.
 
 ``engines`` lists the engine namespaces a node serves (relative to the node's namespace, or
-absolute). A configuration dataclass (IdentifierConfig, SimulatorConfig) is declared field by
-field as the one-engine nodes do; :func:`declare_config` can also declare an engine's own copy
-of every field under its key (``engine01.altitude_m``), defaulting to the shared value.
+absolute). It decides which other parameters exist (an engine's own ``<key>.<field>``
+settings), so a node reads it first from its start-up values (:func:`engine_list`), then builds
+every spec and constructs :class:`~lpv_ident.ros.parameters.NodeParameters` once with all of
+them: unknown parameters are refused as in every node, and an ``engine07.altitude_m`` for an
+engine the node does not serve is one of them.
+
+- :func:`engines_spec`: the ``engines`` parameter.
+- :func:`engine_config_specs`: an engine's own copy of every field of a configuration
+  dataclass, ``<key>.<field>``, defaulting to the shared value given at start (else the
+  field's default); :func:`engine_config` builds that engine's configuration.
+- :func:`predictor_specs`: ``horizon``, ``window`` (and ``sample_period_s``) of the predictor
+  stages.
 """
 
-from dataclasses import fields
-from typing import Optional, Tuple
+from dataclasses import fields, replace
+from typing import List, Optional, Sequence, Tuple
 
 from lpv_ident.ros.fleet import check_engines, parameter_key
-from lpv_ident.ros.parameters import declare, ParameterError, positive
+from lpv_ident.ros.parameters import NodeParameters, overrides_of, ParameterError, Spec
 from lpv_ident.utils.validation import InputError
 
 
-def declare_engines(node) -> Tuple[str, ...]:
-    """Declare and check ``engines``: the namespaces this node serves, one engine each."""
-    engines = declare(node, 'engines', ['engine01'],
-                      'Engine namespaces this node serves (relative to the node namespace, '
-                      'or absolute): one sample/model topic set per engine')
+def _engines_problem(value) -> Optional[str]:
     try:
-        return check_engines(engines)
+        check_engines(value)
     except InputError as exc:
-        raise ParameterError(f"parameter 'engines' = {list(engines)!r}: {exc}") from exc
+        return str(exc)
+    return None
 
 
-def _parameter_value(value):
-    return list(value) if isinstance(value, tuple) else value
+def engines_spec() -> Spec:
+    """Return the ``engines`` parameter (read-only: the topics are made for them at start)."""
+    return Spec('engines', ['engine01'], 'Engine namespaces this node serves (relative to the '
+                'node namespace, or absolute): one sample/model topic set and one stage per '
+                'engine.', constraint='ROS names, at least one, distinct parameter keys',
+                check=_engines_problem)
 
 
-def declare_config(node, config_class, what: str, namespace: str = '', shared=None):
+def engine_list(node) -> Tuple[str, ...]:
     """
-    Declare every field of ``config_class`` and return the validated configuration.
+    Return the checked ``engines`` given to ``node`` at start (or the default).
 
-    Without ``namespace`` the fields are plain parameters (defaults: the class's). With it,
-    they are the engine's own, ``<key>.<field>``, defaulting to ``shared``'s values. A bad
-    value raises :class:`ParameterError` naming ``what``.
+    Read before the node's :class:`NodeParameters` exist, since the per-engine parameters
+    depend on it; NodeParameters declares and checks it again with the others.
     """
-    base = shared if shared is not None else config_class()
-    prefix = f'{parameter_key(namespace)}.' if namespace else ''
-    values = {}
-    for item in fields(config_class):
-        values[item.name] = declare(
-            node, prefix + item.name, _parameter_value(getattr(base, item.name)),
-            f'{what} setting {item.name} ({config_class.__name__})', dynamic=True)
+    spec = engines_spec()
+    given = overrides_of(node).get(spec.name)
+    value = spec.default if given is None else spec.coerce(given.value)
+    problem = spec.problem(value)
+    if problem:
+        raise ParameterError(f'{spec.name} = {value!r}: {problem}')
+    return check_engines(value)
+
+
+def engine_config_specs(node, namespace: str, shared: Sequence[Spec]) -> List[Spec]:
+    """
+    Return an engine's own copy of the shared configuration specs, named ``<key>.<field>``.
+
+    The default of each is the shared parameter's start-up value (so ``ros2 param get`` shows
+    what the engine runs with), else the field's default; range, choices and description stay
+    those of the shared field.
+    """
+    given = overrides_of(node)
+    key = parameter_key(namespace)
+    out = []
+    for spec in shared:
+        default = spec.default
+        if spec.name in given:
+            value = spec.coerce(given[spec.name].value)
+            if spec.problem(value) is None:   # an invalid one is refused by its own name
+                default = value
+        out.append(replace(spec, name=f'{key}.{spec.name}', default=default,
+                           description=f'Engine {namespace}: {spec.description}'))
+    return out
+
+
+def engine_config(params: NodeParameters, config_class, namespace: str):
+    """Build ``config_class`` from an engine's ``<key>.<field>`` values (validated there)."""
+    key = parameter_key(namespace)
+    values = {item.name: params.values[f'{key}.{item.name}'] for item in fields(config_class)}
     try:
-        return config_class.from_dict(
-            {k: list(v) if not isinstance(v, (str, int, float, bool)) else v
-             for k, v in values.items()})
+        return config_class.from_dict(values)
     except (InputError, TypeError) as exc:
-        raise ParameterError(f'{what} parameters: {exc}') from exc
+        raise ParameterError(f'engine {namespace} parameters: {exc}') from exc
 
 
-def declare_predictor(node, sample_period_s: Optional[float] = None) -> Tuple[int, int, float]:
+def _window_problem(horizon: int):
+    def check(value) -> Optional[str]:
+        return None if value > horizon else f'must be > horizon ({horizon})'
+    return check
+
+
+def predictor_specs(node, with_sample_period: bool = True) -> Tuple[Spec, ...]:
     """
-    Declare the predictor settings; return ``(horizon, window, sample_period_s)``.
+    Return the predictor stages' ``horizon``, ``window`` (and ``sample_period_s``).
 
-    A node that knows the sample period already (the identifier's ``sample_period_s``) passes
-    it instead of declaring it again.
+    A node that knows the sample period already (the identifier's ``sample_period_s`` field)
+    passes ``with_sample_period=False``. ``window`` must exceed the ``horizon`` given at
+    start.
     """
-    horizon = declare(node, 'horizon', 5, 'Steps ahead p of the forecast (Eq. 20)',
-                      lambda v: None if isinstance(v, int) and 1 <= v <= 1000
-                      else 'must be in [1, 1000]')
-    if sample_period_s is None:
-        sample_period_s = float(declare(node, 'sample_period_s', 0.02,
-                                        'Sample period (s), for time_from_start', positive,
-                                        dynamic=True))
-    # 5 s per engine at 50 Hz (the one-engine predictor keeps 2000): a fleet's windows are what
-    # the garbage collector scans, and 32 engines x 2000 samples take ~20 ms a full pass.
-    window = declare(node, 'window', 250,
-                     'Samples kept per engine to pair models, samples and forecast targets',
-                     lambda v: None if isinstance(v, int) and v > horizon
-                     else 'must be an integer > horizon')
-    return horizon, window, sample_period_s
+    given = overrides_of(node).get('horizon')
+    horizon = given.value if given is not None and isinstance(given.value, int) else 5
+    specs = [
+        Spec('horizon', 5, 'Steps ahead p of the forecast (paper Eq. 20: k+5), samples.',
+             low=1, high=1000),
+        # 5 s per engine at 50 Hz (the one-engine predictor keeps 2000): a fleet's windows are
+        # what the garbage collector scans, and 32 engines x 2000 samples take ~20 ms a pass.
+        Spec('window', 250, 'Samples kept per engine to pair models, samples and forecast '
+             'targets.', low=2, high=10**7, constraint='> horizon',
+             check=_window_problem(horizon)),
+    ]
+    if with_sample_period:
+        specs.append(Spec('sample_period_s', 0.02, 'Sample period of the data, s: a forecast '
+                          'point j has time_from_start = j * sample_period_s.', low=1e-6,
+                          high=3600.0, live=True))
+    return tuple(specs)

@@ -32,8 +32,10 @@ from lpv_ident.ros.fleet import chunks, FleetSpec, summary_table
 from lpv_ident.ros.fleet_monitor import FleetMonitor
 from lpv_ident.utils.params_file import load_ros_parameters
 from lpv_ident.utils.resources import config_dir
+from lpv_ident.utils.stop_signals import STOP
 from lpv_ident.utils.validation import InputError
 import rclpy
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 import yaml
 
 MODULES = {'fleet_identifier': 'lpv_ident.ros.nodes.fleet_identifier_node',
@@ -154,10 +156,8 @@ class Fleet:
                                                         delete=False)
         yaml.safe_dump(self.parameters, self._params_file)
         self._params_file.close()
-        self.env = dict(os.environ)
-        if args.domain_id is not None:
-            self.env['ROS_DOMAIN_ID'] = str(args.domain_id)
-        self.env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        # Domain and discovery range settled as for one engine (InputError for a bad domain).
+        self.env = runner.discovery_environment(args)
         self.processes: Dict[str, subprocess.Popen] = {}
         if self.env.get('ROS_DISCOVERY_SERVER'):
             # A discovery-server client learns only the endpoints matching its own; the monitor
@@ -165,8 +165,12 @@ class Fleet:
             os.environ['ROS_SUPER_CLIENT'] = 'true'
         self.context = rclpy.Context()
         ros_args = ['--ros-args', '-r', f'__ns:={args.namespace}'] if args.namespace else []
-        rclpy.init(args=['fleet_runner', *ros_args], context=self.context,
-                   domain_id=int(self.env.get('ROS_DOMAIN_ID', '0')))
+        try:
+            rclpy.init(args=['fleet_runner', *ros_args], context=self.context,
+                       domain_id=int(self.env['ROS_DOMAIN_ID']))
+        except _rclpy.RCLError as exc:
+            Path(self._params_file.name).unlink(missing_ok=True)
+            raise InputError(f'cannot start ROS: {str(exc).splitlines()[0]}') from exc
         self.monitor = FleetMonitor(spec.namespaces, latency=not args.no_latency,
                                     horizon=args.horizon, context=self.context)
 
@@ -178,19 +182,27 @@ class Fleet:
             cmd += ['-r', f'__ns:={self.args.namespace}']
         return cmd
 
-    def start(self, interrupted: List[int]) -> None:
-        """Start the consumers, wait until every engine's samples are subscribed, then sources."""
+    def start(self) -> None:
+        """
+        Start the consumers, wait until every engine's samples are subscribed, then sources.
+
+        A stop signal (:data:`~lpv_ident.utils.stop_signals.STOP`) starts nothing more.
+        """
         names = [key.rsplit('/', 1)[-1] for key in self.parameters]
         for name in [n for n in names if not n.startswith('fleet_simulator')]:
+            if STOP.requested:
+                return
             self._start(name)
         deadline = time.monotonic() + 120.0 + 2.0 * len(self.spec.namespaces)
-        while not self.monitor.matched(*readers(self.args)) and not interrupted:
+        while not self.monitor.matched(*readers(self.args)) and not STOP.requested:
             problem = self.failed()
             if problem or time.monotonic() > deadline:
                 raise InputError(problem or 'the identifiers/predictors never subscribed')
             self.monitor.poll()
             time.sleep(0.05)
         for name in [n for n in names if n.startswith('fleet_simulator')]:
+            if STOP.requested:
+                return
             self._start(name)
 
     def _start(self, name: str) -> None:
@@ -219,22 +231,20 @@ class Fleet:
 
 def run(args) -> int:
     """Start the fleet, wait until every engine is done (or Ctrl-C), stop it, summarize."""
+    # A stop signal (Ctrl-C, SIGTERM) is recorded from now on (utils/stop_signals.py): the
+    # loops below notice it and stop what was started, in order; none starts after it.
+    STOP.install()
     spec = fleet_spec(args)
     fleet = Fleet(args, spec)
-    interrupted: List[int] = []
-
-    def on_signal(signum, _frame):
-        interrupted.append(signum)
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     start = time.monotonic()
     next_status = start + args.status_period
     problem = None
     try:
-        fleet.start(interrupted)
+        fleet.start()
         print(f'fleet of {len(spec.namespaces)} engines on {len(fleet.processes)} processes',
               flush=True)
         settled_since = None
-        while not interrupted:
+        while not STOP.requested:
             if not fleet.monitor.poll():
                 time.sleep(0.01)
             now = time.monotonic()
@@ -252,17 +262,21 @@ def run(args) -> int:
             if now - start > args.timeout:
                 problem = f'timeout after {args.timeout:g} s'
                 break
+    except InputError as exc:
+        problem = str(exc)
     finally:
         codes = fleet.stop()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     summaries = fleet.monitor.summaries()
     print(f'\n=== lpv_ident fleet summary: {len(summaries)} engines, wall time '
           f'{time.monotonic() - start:.1f} s ===', flush=True)
     print(summary_table(summaries))
     print('node exit statuses: ' + ', '.join(f'{k} {v}' for k, v in codes.items()), flush=True)
-    if interrupted:
-        print('stopped by signal; every node was shut down cleanly', flush=True)
+    if STOP.requested:
+        unclean = {name: code for name, code in codes.items() if code != 0}
+        print('stopped by signal; ' + ('every started node was shut down cleanly' if not unclean
+              else 'NOT every node shut down cleanly: ' + ', '.join(
+                  f'{name} {runner.exit_status_text(code)}' for name, code in unclean.items())),
+              flush=True)
         return 0 if all(c == 0 for c in codes.values()) else 1
     lost = [s.namespace for s in summaries if s.lost != 0]
     if problem or lost:

@@ -25,10 +25,12 @@ from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros.cdr import JointStateWriter, MultiArrayWriter, TrajectoryWriter
 from lpv_ident.ros.model_codec import encode_model, SerializedModelDecoder
-from lpv_ident.ros.node_status import identifier_status, predictor_status, Status, WARN
+from lpv_ident.ros.node_status import IdentifierStatus, PredictorStatus, Status, WARN
 from lpv_ident.ros.sample_codec import SAMPLE_INDEX, SampleError, seconds_to_ns
 from lpv_ident.ros.sample_serialized import SerializedSampleDecoder, SerializedSampleEncoder
+from lpv_ident.ros.sequence_guard import GuardSettings
 from lpv_ident.ros.stages import IdentifierStage, PredictorStage
+from lpv_ident.utils.atomic_file import previous_path
 from lpv_ident.utils.validation import InputError
 import numpy as np
 
@@ -140,28 +142,39 @@ class EngineIdentifier:
     """
     One engine's identifier: its own stage, decoder, writers and state file.
 
-    A state file that cannot be restored does not stop the other engines: this engine starts
-    from ``config``, says so in its diagnostics (``state_error``), and the unreadable file is
-    moved aside (``<file>.unreadable``) so that saving the new state never destroys it.
+    The state file is the one-engine identifier's (atomic, checksummed, the previous version
+    kept beside it): a refused file falls back to that previous version
+    (:meth:`IdentifierStage.restore`). When neither can be restored, this engine alone starts
+    from ``config``, says so in its diagnostics (``state_error``), and the refused files are
+    moved aside (``<file>.unreadable``) so that saving the new state never destroys them.
     """
 
     def __init__(self, namespace: str, config: IdentifierConfig, state_file: str = '',
-                 load_state: bool = True, save_every: int = 0, publish_prior: bool = True):
+                 load_state: bool = True, save_every: int = 0, publish_prior: bool = True,
+                 guard: Optional[GuardSettings] = None):
         self.namespace = namespace
         self.state_file = state_file
         self.save_every = int(save_every)
         self.publish_prior = publish_prior
         self.state_error = ''
+        self.state_refused = ''
         self.restored = False
         stage = None
-        if state_file and load_state and Path(state_file).is_file():
+        path = Path(state_file) if state_file else None
+        if path is not None and load_state and (path.is_file() or previous_path(path).is_file()):
             try:
-                stage = IdentifierStage.load(state_file)
-                self.restored = True
-            except (InputError, OSError, KeyError, ValueError) as exc:
+                restored = IdentifierStage.restore(path, guard)
+            except (InputError, OSError) as exc:
                 self.state_error = f'cannot restore {state_file}: {exc}'
-                self._move_aside(state_file)
-        self.stage = stage or IdentifierStage(MLOSELM(config))
+                for refused in (path, previous_path(path)):
+                    if refused.is_file():
+                        self._move_aside(str(refused))
+            else:
+                stage, self.restored = restored.stage, True
+                if restored.refused:
+                    self.state_refused = (f'{restored.refused}; restored the previous state '
+                                          f'{restored.path.name} instead')
+        self.stage = stage or IdentifierStage(MLOSELM(config), guard=guard)
         self.decoder = SerializedSampleDecoder()
         ident = self.stage.identifier.config
         self._prior_writer = JointStateWriter([SAMPLE_INDEX, *ident.state_names,
@@ -169,10 +182,18 @@ class EngineIdentifier:
         self._model_writer: Optional[MultiArrayWriter] = None
         self._layout = None
         self._since_save = 0
-        self.rejected_seen = 0
+        self.n_save_failures = 0
+        self.status = IdentifierStatus()
         self.failures = Failures()
-        #: The model of the last sample (None when it gave none), for an in-process predictor.
-        self.last_model = None
+        #: The models of the last sample message, in order (released held samples first), for
+        #: an in-process predictor.
+        self.last_models: List = []
+        #: Stamp of the latest accepted sample (the diagnostics' time base), or the restored
+        #: model's.
+        self.last_stamp_ns = 0
+        model = self.stage.identifier.model
+        if self.restored and model is not None:
+            self.last_stamp_ns = int(round(model.t_s * 1e9))
 
     def _move_aside(self, path: str) -> None:
         try:
@@ -182,26 +203,39 @@ class EngineIdentifier:
             self.state_error += f'; could not move it aside: {exc}'
             self.state_file = ''   # never overwrite a state that could not be read
 
-    def on_sample(self, raw: bytes) -> Tuple[Optional[bytes], Optional[bytes]]:
-        """Identify one serialized sample; return the model and a-priori error bytes (or None)."""
+    def on_sample(self, raw: bytes) -> Tuple[List[bytes], List[bytes]]:
+        """
+        Identify one serialized sample; return the model and a-priori error bytes it gives.
+
+        A held sample gives nothing yet; a sample that releases held ones gives their models
+        and errors first, in order.
+        """
         out = self.stage.process_serialized(raw, self.decoder)
-        self.last_model = out.model
-        if not out.accepted:
-            return None, None
-        model = self.model_bytes(out.model) if out.model is not None else None
-        prior = None
-        error = out.result.error_pct
-        if self.publish_prior and error is not None:
-            row = np.empty(1 + len(error))
-            row[0] = out.sample.k
-            row[1:] = error
-            prior = self._prior_writer.serialize(out.sample.stamp_ns, row)
-        if self.state_file and self.save_every:
-            self._since_save += 1
-            if self._since_save >= self.save_every:
-                self._since_save = 0
-                self.save()
-        return model, prior
+        models, priors = [], []
+        self.last_models = []
+        for item in (*out.released, out):
+            if not item.accepted:
+                continue
+            self.last_stamp_ns = item.sample.stamp_ns
+            if item.model is not None:
+                self.last_models.append(item.model)
+                models.append(self.model_bytes(item.model))
+            error = item.result.error_pct
+            if self.publish_prior and error is not None:
+                row = np.empty(1 + len(error))
+                row[0] = item.sample.k
+                row[1:] = error
+                priors.append(self._prior_writer.serialize(item.sample.stamp_ns, row))
+            if self.state_file and self.save_every:
+                self._since_save += 1
+                if self._since_save >= self.save_every:
+                    self._since_save = 0
+                    self.save()
+        return models, priors
+
+    def set_save_every(self, value: int) -> None:
+        """Save every ``value`` accepted samples from now on (0: on exit only)."""
+        self.save_every, self._since_save = int(value), 0
 
     def model_bytes(self, model) -> bytes:
         """Serialize a model (the model topic's Float64MultiArray layout)."""
@@ -219,24 +253,26 @@ class EngineIdentifier:
         return self.model_bytes(replace(model, k=model.k - self.stage.k_offset))
 
     def save(self) -> Optional[str]:
-        """Save this engine's state (when it has a file); return an error text or None."""
+        """Save this engine's state atomically (when it has a file); return an error or None."""
         if not self.state_file or not self.stage.identifier.n_samples:
             return None
         try:
             self.stage.save(self.state_file)
-        except (OSError, ValueError) as exc:
-            self.failures.record(exc)
-            return f'cannot save {self.state_file}: {exc}'
+        except (InputError, OSError) as exc:
+            self.n_save_failures += 1
+            return f'cannot save {self.state_file} (the previous file is kept): {exc}'
         return None
 
     def diagnostics(self) -> Status:
         """Return ``(level, message, values)`` of this engine's identifier."""
-        level, message, values = identifier_status(self.stage, self.rejected_seen)
-        self.rejected_seen = sum(self.stage.rejected.values())
+        level, message, values = self.status.report(self.stage, self.n_save_failures)
         values['state_file'] = self.state_file
         values['restored'] = str(self.restored)
         values.update(self.failures.values())
         if self.failures.count:
+            level = max(level, WARN)
+        if self.state_refused:
+            values['state_refused'] = self.state_refused
             level = max(level, WARN)
         if self.state_error:
             values['state_error'] = self.state_error
@@ -250,9 +286,9 @@ class EnginePredictor:
     """One engine's predictor: serialized samples and models in, forecasts and errors out."""
 
     def __init__(self, namespace: str, horizon: int = 5, window: int = 2000,
-                 sample_period_s: float = 0.02):
+                 sample_period_s: float = 0.02, guard: Optional[GuardSettings] = None):
         self.namespace = namespace
-        self.stage = PredictorStage(horizon=horizon, window=window)
+        self.stage = PredictorStage(horizon=horizon, window=window, guard=guard)
         self.sample_period_s = float(sample_period_s)
         self.sample_decoder = SerializedSampleDecoder()
         self.model_decoder = SerializedModelDecoder()
@@ -260,6 +296,9 @@ class EnginePredictor:
         self.n_bad_samples = 0
         self.last_error = ''
         self.failures = Failures()
+        self.status = PredictorStatus()
+        #: Stamp of the latest sample decoded (the diagnostics' time base).
+        self.last_stamp_ns = 0
         self._writers: Dict[Tuple[str, ...], Tuple[TrajectoryWriter, JointStateWriter]] = {}
 
     def on_sample(self, raw: bytes) -> Tuple[List[bytes], List[bytes]]:
@@ -270,6 +309,7 @@ class EnginePredictor:
             self.n_bad_samples += 1
             self.last_error = f'sample rejected: {exc}'
             return [], []
+        self.last_stamp_ns = max(self.last_stamp_ns, sample.stamp_ns)
         return self._serialize(*self.stage.add_sample(sample))
 
     def on_model(self, raw: bytes) -> Tuple[List[bytes], List[bytes]]:
@@ -285,6 +325,11 @@ class EnginePredictor:
     def add_model(self, model) -> Tuple[List[bytes], List[bytes]]:
         """Take a model handed over in-process (an identifier stage of the same process)."""
         return self._serialize(*self.stage.add_model(model))
+
+    def set_sample_period(self, value: float) -> None:
+        """Use ``value`` (s) for the forecasts' time_from_start from now on."""
+        self.sample_period_s = float(value)
+        self._writers.clear()
 
     def _writers_of(self, names: Tuple[str, ...]):
         writers = self._writers.get(names)
@@ -312,7 +357,7 @@ class EnginePredictor:
 
     def diagnostics(self) -> Status:
         """Return ``(level, message, values)`` of this engine's predictor."""
-        level, message, values = predictor_status(self.stage, self.n_bad_models,
-                                                  self.n_bad_samples, self.last_error)
+        level, message, values = self.status.report(self.stage, self.n_bad_models,
+                                                    self.n_bad_samples, self.last_error)
         values.update(self.failures.values())
         return (max(level, WARN) if self.failures.count else level), message, values

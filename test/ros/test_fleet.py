@@ -119,7 +119,9 @@ def test_engine_identifier_and_predictor_reproduce_the_one_engine_stages():
     model_reader = MultiArrayReader()
     for k, row in enumerate(rows):
         raw = sample_bytes(encoder, k, row)
-        model, prior = engine.on_sample(raw)
+        models, priors_out = engine.on_sample(raw)
+        assert len(models) == 1 and len(priors_out) <= 1
+        model, prior = models[0], (priors_out or [None])[0]
         out = reference.process(*encoder_fields(k, row))
         _, data = encode_model(out.model)
         if out.result.error_pct is not None:
@@ -175,6 +177,27 @@ def test_an_unreadable_state_file_restarts_that_engine_fresh_and_is_kept(tmp_pat
     broken.on_sample(sample_bytes(encoder, 0, rows[0]))
     assert broken.save() is None and bad_file.is_file()
     assert (tmp_path / 'engine02.npz.unreadable').is_file()
+
+
+def test_a_refused_state_file_falls_back_to_the_previous_one_of_that_engine(tmp_path):
+    rows = engine_like_rows(60, seed=6)
+    encoder = SerializedSampleEncoder(ROW_NAMES, stream_id=1)
+    state = tmp_path / 'engine01.npz'
+    trained = EngineIdentifier('engine01', IdentifierConfig(), str(state))
+    for k, row in enumerate(rows):
+        trained.on_sample(sample_bytes(encoder, k, row))
+        if k in (29, 59):   # two saves: the first one is kept as engine01.npz.prev
+            assert trained.save() is None
+    data = bytearray(state.read_bytes())
+    data[len(data) // 2] ^= 0xFF   # a flipped byte: the checksum refuses the file
+    state.write_bytes(bytes(data))
+    restored = EngineIdentifier('engine01', IdentifierConfig(), str(state))
+    assert restored.restored and not restored.state_error
+    assert restored.stage.guard.last_k == 29 and 'engine01.npz.prev' in restored.state_refused
+    level, _, values = restored.diagnostics()
+    assert level == 1 and 'state_refused' in values and values['restored'] == 'True'
+    models, _ = restored.on_sample(sample_bytes(encoder, 30, rows[30]))
+    assert decode_model_bytes(models[0]).k == 30
 
 
 def test_engine_source_sends_what_the_simulator_computes():

@@ -21,7 +21,8 @@ from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import model_codec
 from lpv_ident.ros.qos import MODEL_SUB_QOS, SAMPLE_PUB_QOS, sample_sub_qos, STREAM_QOS
-from lpv_ident.ros.stages import IdentifierStage
+from lpv_ident.ros.sample_codec import decode_sample, SampleError
+from lpv_ident.ros.stages import IdentifierStage, PredictorStage
 import numpy as np
 import pytest
 from ros_helpers import (engine_like_rows, NodeProcess, private_domain_id, Probe, REPO,
@@ -64,6 +65,17 @@ def engine02_messages():
     restarted = [sample_message(k, rows[60 + k], stream_id=3, stamp_ns=(k + 200) * 20_000_000)
                  for k in range(60)]
     return first + bad + restarted
+
+
+def admitted_samples(messages) -> int:
+    """Return how many of ``messages`` a fresh predictor stage admits (decoded, in order)."""
+    stage = PredictorStage(horizon=5, window=250)
+    for msg in messages:
+        try:
+            stage.add_sample(decode_sample(*fields(msg), ()))
+        except SampleError:
+            pass
+    return stage.n_samples
 
 
 def test_one_engine_s_restart_bad_samples_and_state_file_leave_the_others_alone(tmp_path):
@@ -110,10 +122,13 @@ def test_one_engine_s_restart_bad_samples_and_state_file_leave_the_others_alone(
         for engine, count in expected_models.items():
             probe.spin_until(lambda: len(models[engine]) == count and
                              len(forecasts[engine]) == count, what=f'{engine} models')
-            for role in ('identifier', 'predictor'):
-                key = 'messages' if role == 'identifier' else 'samples'
+            # The identifier counts every message; the predictor the samples its sequence
+            # guard admits, as a predictor stage of its own does with these messages.
+            expected = {'identifier': ('messages', len(streams[engine])),
+                        'predictor': ('samples', admitted_samples(streams[engine]))}
+            for role, (key, value) in expected.items():
                 probe.spin_until(lambda: diagnostics_of(diagnostics[engine], role).get(
-                    key) == str(len(streams[engine])), what=f'{engine} {role} diagnostics')
+                    key) == str(value), what=f'{engine} {role} diagnostics')
 
         # engine01 alone: bit for bit the core's models and the core's forecast errors.
         models_ref, errors_ref = offline_run(engine_like_rows(150, seed=11))
@@ -131,7 +146,9 @@ def test_one_engine_s_restart_bad_samples_and_state_file_leave_the_others_alone(
         for engine in ('engine02', 'engine03'):
             stage = IdentifierStage(MLOSELM(IdentifierConfig()))
             outputs = [stage.process(*fields(msg)) for msg in streams[engine]]
-            reference = [model_codec.encode_model(o.model)[1] for o in outputs if o.accepted]
+            # A held sample's model comes when a later one releases it (a switched stream).
+            reference = [model_codec.encode_model(item.model)[1] for o in outputs
+                         for item in (*o.released, o) if item.accepted]
             received = [np.asarray(m.data) for m in models[engine]]
             assert len(received) == len(reference)
             assert all(a.tobytes() == b.tobytes() for a, b in zip(received, reference))
@@ -161,7 +178,7 @@ def test_one_engine_s_restart_bad_samples_and_state_file_leave_the_others_alone(
 def test_the_fleet_simulator_sends_each_engine_its_own_flight(tmp_path):
     domain = private_domain_id()
     probe = Probe(domain)
-    samples = {e: probe.collect(JointState, f'{e}/sample', sample_sub_qos('transient_local'))
+    samples = {e: probe.collect(JointState, f'{e}/sample', sample_sub_qos())
                for e in ENGINES}
     own = {'engine02': {'altitude_m': 3000.0, 'seed': 7}, 'engine03': {'seed': 9}}
     args = ['-p', ENGINE_LIST, '-p', 'duration_s:=1.0', '-p', 'speed_up:=5.0',
@@ -172,15 +189,21 @@ def test_the_fleet_simulator_sends_each_engine_its_own_flight(tmp_path):
     simulator = NodeProcess('fleet_simulator_node', domain, args)
     bad = NodeProcess('fleet_simulator_node', private_domain_id(), [
         '-p', ENGINE_LIST, '-p', 'engine02.altitude_m:=20000.0'])
+    # Settings of an engine the node does not serve are unknown parameters, refused by name.
+    stranger = NodeProcess('fleet_simulator_node', private_domain_id(), [
+        '-p', ENGINE_LIST, '-p', 'engine07.seed:=3'])
     try:
         probe.spin_until(lambda: all(len(samples[e]) == 51 for e in ENGINES), 60,
                          "every engine's 51 samples")
         assert simulator.wait(30) == 0, simulator.output
         assert bad.wait(30) == 2
-        assert 'engine engine02' in bad.output and 'altitude_m' in bad.output
+        assert 'engine02.altitude_m = 20000.0: must be in [0, 11000]' in bad.output, bad.output
+        assert stranger.wait(30) == 2
+        assert "unknown parameter(s) ['engine07.seed']" in stranger.output, stranger.output
     finally:
         simulator.close()
         bad.close()
+        stranger.close()
         probe.close()
     stream_ids = set()
     for engine in ENGINES:
@@ -227,7 +250,7 @@ def test_two_fleets_in_one_domain_exchange_no_message(tmp_path):
     probe = Probe(domain)
     topics = [f'/{fleet}/{engine}' for fleet in ('fleet_a', 'fleet_b')
               for engine in ('engine01', 'engine02')]
-    samples = {t: probe.collect(JointState, f'{t}/sample', sample_sub_qos('transient_local'))
+    samples = {t: probe.collect(JointState, f'{t}/sample', sample_sub_qos())
                for t in topics}
     models = {t: probe.collect(Float64MultiArray, f'{t}/model', MODEL_SUB_QOS) for t in topics}
     runs = [start_fleet(tmp_path, 'fleet_a', domain, '--duration', '3', '--speed-up', '3'),

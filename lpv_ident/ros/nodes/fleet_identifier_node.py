@@ -7,7 +7,8 @@ and publishes ``<engine>/model``, ``<engine>/prior_error`` (``publish_prior_erro
 ``identifier`` in that namespace. Parameters: ``engines``, every IdentifierConfig field (shared
 by the engines), ``state_dir`` (one state file per engine, ``<state_dir>/<engine key>.npz``;
 '' = none), ``load_state``, ``save_every``, ``model_history_depth``, ``publish_prior_error``,
-``sample_durability``, ``diagnostics_period_s``, and ``forecast`` (false; true also runs each
+``sample_durability``, ``diagnostics_period_s``, the sequence guard's ``max_index_jump``,
+``max_stamp_jump_s`` and ``resync_samples``, and ``forecast`` (false; true also runs each
 engine's predictor here, fed in-process, with the predictor's ``horizon`` and ``window``
 (the sample period is the identifier's), publishing ``<engine>/forecast`` and
 ``<engine>/forecast_error``: two of the three hops between the roles are saved). The
@@ -16,21 +17,49 @@ per-engine work is :class:`lpv_ident.ros.fleet_stages.EngineIdentifier` (and
 """
 
 from pathlib import Path
+import sys
 from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.mlos_elm import MLOSELM
+from lpv_ident.ros.config_parameters import IDENTIFIER_FIELDS
 from lpv_ident.ros.fleet import parameter_key
-from lpv_ident.ros.fleet_parameters import declare_config, declare_engines, declare_predictor
+from lpv_ident.ros.fleet_parameters import engine_list, engines_spec, predictor_specs
 from lpv_ident.ros.fleet_stages import EngineIdentifier, EnginePredictor
 from lpv_ident.ros.messages import diagnostic_array
 from lpv_ident.ros.node_main import run
-from lpv_ident.ros.parameters import declare, declare_sample_durability, non_negative, positive
+from lpv_ident.ros.parameters import (config_specs, diagnostics_period_spec, guard_settings,
+                                      guard_specs, NodeParameters, overrides_of,
+                                      sample_durability_spec, Spec)
 from lpv_ident.ros.qos import model_pub_qos, sample_sub_qos, STREAM_QOS
+from lpv_ident.ros.stages import IdentifierStage, PredictorStage
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
+
+#: The node's own parameters besides ``engines``; every IdentifierConfig field is one too
+#: (shared by the engines, read-only), and with ``forecast`` the predictor's ``horizon`` and
+#: ``window``.
+NODE_SPECS = (
+    Spec('state_dir', '', "Directory of the engines' state files, one per engine "
+         '(<state_dir>/<engine key>.npz, the identifier state format), saved on exit and every '
+         'save_every samples, restored at start when load_state; empty = no persistence.'),
+    Spec('load_state', True, "Restore each engine's state file at start when it exists."),
+    Spec('save_every', 0, "Also save each engine's state every this many of its accepted "
+         'samples (0 = on exit only).', low=0, high=10**9, live=True),
+    Spec('model_history_depth', 1000, 'Models each transient-local model publisher keeps for '
+         'late joiners (1 = the latest only).', low=1, high=100000),
+    Spec('publish_prior_error', True, 'Publish the Eq. 15 a-priori error (%) of every '
+         'training pair on <engine>/prior_error (the publishers exist only when true).'),
+    Spec('forecast', False, "Also run each engine's predictor here, fed in-process (no "
+         'sample or model hop to a predictor process); publishes <engine>/forecast and '
+         '<engine>/forecast_error.'),
+    sample_durability_spec(),
+    diagnostics_period_spec(),
+    *guard_specs(),
+)
 
 
 class FleetIdentifierNode(Node):
@@ -38,43 +67,43 @@ class FleetIdentifierNode(Node):
 
     NODE_NAME = 'fleet_identifier'
 
+    @staticmethod
+    def prepare() -> None:
+        """Compile (or load from numba's cache) the kernels before the node exists."""
+        IdentifierStage(MLOSELM(IdentifierConfig())).warm_up()
+        PredictorStage().warm_up()
+
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        engines = declare_engines(self)
-        config = declare_config(self, IdentifierConfig, 'identifier')
-        state_dir = declare(self, 'state_dir', '',
-                            "Directory of the engines' state files; empty = no persistence")
-        load_state = declare(self, 'load_state', True,
-                             "Restore each engine's state file at start when it exists")
-        save_every = declare(self, 'save_every', 0,
-                             'Save each state every this many samples (0 = on exit only)',
-                             non_negative)
-        durability = declare_sample_durability(self)
-        depth = declare(self, 'model_history_depth', 1000,
-                        'Models kept for late joiners (transient local history)',
-                        lambda v: None if isinstance(v, int) and 1 <= v <= 100000
-                        else 'must be an integer in [1, 100000]')
-        publish_prior = declare(self, 'publish_prior_error', True,
-                                'Publish the a-priori error of every training pair')
-        period = declare(self, 'diagnostics_period_s', 1.0,
-                         'Period of the diagnostics message (s)', positive, dynamic=True)
-        forecast = declare(self, 'forecast', False,
-                           "Also run each engine's predictor here, fed in-process (no sample "
-                           'or model hop to a predictor process)')
-        predictor_settings = declare_predictor(self, config.sample_period_s) if (
-            forecast) else None
+        engines = engine_list(self)
+        given = overrides_of(self).get('forecast')
+        forecast = bool(given is not None and given.value is True)
+        specs = (engines_spec(),) + NODE_SPECS + tuple(
+            config_specs(IdentifierConfig, IDENTIFIER_FIELDS))
+        if forecast:
+            specs += predictor_specs(self, with_sample_period=False)
+        self.params = NodeParameters(self, specs)
+        config = self.params.config(IdentifierConfig)
+        values = self.params.values
+        guard = guard_settings(values)
+        state_dir = values['state_dir']
         if state_dir:
             Path(state_dir).mkdir(parents=True, exist_ok=True)
+        durability, depth = values['sample_durability'], values['model_history_depth']
+        publish_prior = values['publish_prior_error']
         self.engines, self.predictors = [], []
         for namespace in engines:
             state_file = str(Path(state_dir) / f'{parameter_key(namespace)}.npz') if (
                 state_dir) else ''
-            engine = EngineIdentifier(namespace, config, state_file, load_state, save_every,
-                                      publish_prior)
+            engine = EngineIdentifier(namespace, config, state_file, values['load_state'],
+                                      values['save_every'], publish_prior, guard)
             engine.stage.warm_up()
             if engine.state_error:
                 self.get_logger().error(f'engine {namespace}: {engine.state_error}; it starts '
                                         'fresh, the other engines are not affected')
+            elif engine.state_refused:
+                self.get_logger().warn(f'engine {namespace}: state refused: '
+                                       f'{engine.state_refused}')
             model_pub = self.create_publisher(Float64MultiArray, f'{namespace}/model',
                                               model_pub_qos(depth))
             prior_pub = self.create_publisher(JointState, f'{namespace}/prior_error',
@@ -82,7 +111,9 @@ class FleetIdentifierNode(Node):
             diag_pub = self.create_publisher(DiagnosticArray, f'{namespace}/diagnostics', 10)
             predictor = None
             if forecast:
-                engine_predictor = EnginePredictor(namespace, *predictor_settings)
+                engine_predictor = EnginePredictor(namespace, values['horizon'],
+                                                   values['window'], config.sample_period_s,
+                                                   guard)
                 engine_predictor.stage.warm_up()
                 predictor = (engine_predictor, self.create_publisher(
                     JointTrajectory, f'{namespace}/forecast', STREAM_QOS), self.create_publisher(
@@ -96,28 +127,39 @@ class FleetIdentifierNode(Node):
             if restored is not None:   # offered to late joiners at once (transient local)
                 model_pub.publish(restored)
             self.engines.append((engine, diag_pub))
-        self.diag_timer = self.create_timer(float(period), self.publish_diagnostics)
+        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
+                                            self.publish_diagnostics)
+        self.params.watch({'save_every': self._set_save_every,
+                           'diagnostics_period_s': self._set_diagnostics_period})
         self.get_logger().info(f'identifying {len(self.engines)} engines')
+
+    def _set_save_every(self, value: int) -> None:
+        for engine, _ in self.engines:
+            engine.set_save_every(value)
+
+    def _set_diagnostics_period(self, value: float) -> None:
+        self.diag_timer.timer_period_ns = int(value * 1e9)
 
     @staticmethod
     def _sample_callback(engine: EngineIdentifier, model_pub, prior_pub,
                          predictor: Optional[tuple]):
         def on_sample(raw: bytes) -> None:
             try:
-                model, prior = engine.on_sample(raw)
+                models, priors = engine.on_sample(raw)
             except Exception as exc:  # noqa: B902 one engine's failure must not stop the others
                 engine.failures.record(exc)
                 return
-            if model is not None:
+            for model in models:
                 model_pub.publish(model)
-            if prior is not None and prior_pub is not None:
-                prior_pub.publish(prior)
+            if prior_pub is not None:
+                for prior in priors:
+                    prior_pub.publish(prior)
             if predictor is not None:
                 stage, forecast_pub, error_pub = predictor
                 try:
                     forecasts, errors = stage.on_sample(raw)
-                    if engine.last_model is not None:
-                        more = stage.add_model(engine.last_model)
+                    for model in engine.last_models:
+                        more = stage.add_model(model)
                         forecasts, errors = forecasts + more[0], errors + more[1]
                 except Exception as exc:  # noqa: B902 as above
                     stage.failures.record(exc)
@@ -134,7 +176,8 @@ class FleetIdentifierNode(Node):
             for engine, diag_pub in engines:
                 level, message, values = engine.diagnostics()
                 name = self.resolve_topic_name(f'{engine.namespace}/{role}')
-                diag_pub.publish(diagnostic_array(self, values, bytes([level]), message, name))
+                diag_pub.publish(diagnostic_array(self, values, bytes([level]), message,
+                                                  engine.last_stamp_ns, name))
 
     def destroy_node(self):
         """Save every engine's state (when configured); one failure does not stop the rest."""
@@ -145,10 +188,10 @@ class FleetIdentifierNode(Node):
         return super().destroy_node()
 
 
-def main(args=None):
-    """Entry point: ``ros2 run lpv_ident fleet_identifier``."""
-    run(FleetIdentifierNode, args)
+def main(args=None) -> int:
+    """Entry point: ``ros2 run lpv_ident fleet_identifier``; returns the exit status."""
+    return run(FleetIdentifierNode, args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

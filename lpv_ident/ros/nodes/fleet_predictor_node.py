@@ -4,18 +4,23 @@ The multi-engine predictor node: one k+p predictor per engine namespace, one pro
 For every engine of ``engines`` it subscribes ``<engine>/model`` and ``<engine>/sample``
 (both serialized, ``raw=True``) and publishes ``<engine>/forecast``, ``<engine>/forecast_error``
 and ``<engine>/diagnostics``: the topics, bytes and QoS of a one-engine ``predictor`` in that
-namespace. Parameters: ``engines``, ``horizon``, ``sample_period_s``, ``window`` (250),
-``sample_durability``, ``diagnostics_period_s``. The per-engine work is
+namespace. Parameters: ``engines``, ``horizon``, ``sample_period_s`` (live), ``window`` (250),
+``sample_durability``, ``diagnostics_period_s`` (live) and the sequence guard's
+``max_index_jump``, ``max_stamp_jump_s`` and ``resync_samples``. The per-engine work is
 :class:`lpv_ident.ros.fleet_stages.EnginePredictor`.
 """
 
+import sys
+
 from diagnostic_msgs.msg import DiagnosticArray
-from lpv_ident.ros.fleet_parameters import declare_engines, declare_predictor
+from lpv_ident.ros.fleet_parameters import engine_list, engines_spec, predictor_specs
 from lpv_ident.ros.fleet_stages import EnginePredictor
 from lpv_ident.ros.messages import diagnostic_array
 from lpv_ident.ros.node_main import run
-from lpv_ident.ros.parameters import declare, declare_sample_durability, positive
+from lpv_ident.ros.parameters import (diagnostics_period_spec, guard_settings, guard_specs,
+                                      NodeParameters, sample_durability_spec)
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_QOS
+from lpv_ident.ros.stages import PredictorStage
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -27,16 +32,23 @@ class FleetPredictorNode(Node):
 
     NODE_NAME = 'fleet_predictor'
 
+    @staticmethod
+    def prepare() -> None:
+        """Compile (or load from numba's cache) the propagation kernel before the node exists."""
+        PredictorStage().warm_up()
+
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        engines = declare_engines(self)
-        horizon, window, sample_period_s = declare_predictor(self)
-        durability = declare_sample_durability(self)
-        period = declare(self, 'diagnostics_period_s', 1.0,
-                         'Period of the diagnostics message (s)', positive, dynamic=True)
+        engines = engine_list(self)
+        self.params = NodeParameters(self, (engines_spec(), *predictor_specs(self),
+                                            sample_durability_spec(), diagnostics_period_spec(),
+                                            *guard_specs()))
+        values = self.params.values
+        horizon, guard = values['horizon'], guard_settings(values)
         self.engines = []
         for namespace in engines:
-            engine = EnginePredictor(namespace, horizon, window, sample_period_s)
+            engine = EnginePredictor(namespace, horizon, values['window'],
+                                     values['sample_period_s'], guard)
             engine.stage.warm_up()
             outputs = (self.create_publisher(JointTrajectory, f'{namespace}/forecast',
                                              STREAM_QOS),
@@ -48,10 +60,20 @@ class FleetPredictorNode(Node):
                                      MODEL_SUB_QOS, raw=True)
             self.create_subscription(JointState, f'{namespace}/sample',
                                      self._callback(engine, engine.on_sample, outputs),
-                                     sample_sub_qos(durability), raw=True)
+                                     sample_sub_qos(values['sample_durability']), raw=True)
             self.engines.append((engine, diag_pub))
-        self.diag_timer = self.create_timer(float(period), self.publish_diagnostics)
+        self.diag_timer = self.create_timer(values['diagnostics_period_s'],
+                                            self.publish_diagnostics)
+        self.params.watch({'sample_period_s': self._set_sample_period,
+                           'diagnostics_period_s': self._set_diagnostics_period})
         self.get_logger().info(f'forecasting {len(self.engines)} engines, k+{horizon}')
+
+    def _set_sample_period(self, value: float) -> None:
+        for engine, _ in self.engines:
+            engine.set_sample_period(value)
+
+    def _set_diagnostics_period(self, value: float) -> None:
+        self.diag_timer.timer_period_ns = int(value * 1e9)
 
     @staticmethod
     def _callback(engine: EnginePredictor, handle, outputs):
@@ -70,17 +92,18 @@ class FleetPredictorNode(Node):
         return on_message
 
     def publish_diagnostics(self) -> None:
-        """Publish each engine's counts and running forecast error statistics."""
+        """Publish each engine's counts, losses and running forecast error statistics."""
         for engine, diag_pub in self.engines:
             level, message, values = engine.diagnostics()
             name = self.resolve_topic_name(f'{engine.namespace}/predictor')
-            diag_pub.publish(diagnostic_array(self, values, bytes([level]), message, name))
+            diag_pub.publish(diagnostic_array(self, values, bytes([level]), message,
+                                              engine.last_stamp_ns, name))
 
 
-def main(args=None):
-    """Entry point: ``ros2 run lpv_ident fleet_predictor``."""
-    run(FleetPredictorNode, args)
+def main(args=None) -> int:
+    """Entry point: ``ros2 run lpv_ident fleet_predictor``; returns the exit status."""
+    return run(FleetPredictorNode, args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
