@@ -11,18 +11,31 @@ the identifier, the predictor (and the recorder) have subscribed, so that they g
 With ``stop_at_end`` (the default) the launch ends when the flight is done; Ctrl-C stops every
 node cleanly at any moment (status 0, the bag completed). ``ros2 launch lpv_ident
 lpv_ident.launch.py --show-args`` lists the arguments.
+
+``engines:=N`` (N > 1) starts a fleet instead (docs/fleet.md): ``fleet_identifier`` and
+``fleet_predictor`` serving ``engine01`` ... ``engineNN`` (under ``namespace``), then
+``fleet_simulator`` with each engine's own flight, as ``run_pipeline --engines N`` does with
+one group::
+
+    ros2 launch lpv_ident lpv_ident.launch.py engines:=8 duration:=30.0 speed_up:=1.0
 """
 
 from pathlib import Path
+import shutil
+import tempfile
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction
 from launch.actions import RegisterEventHandler
-from launch.event_handlers import OnProcessExit
+from launch.event_handlers import OnProcessExit, OnShutdown
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from lpv_ident.ros.fleet import FleetSpec, group_parameters, GroupSettings, MAX_ENGINES
+from lpv_ident.utils.params_file import load_ros_parameters
+from lpv_ident.utils.validation import InputError
+import yaml
 
 #: name, default, description of every launch argument.
 ARGUMENTS = (
@@ -37,6 +50,9 @@ ARGUMENTS = (
     ('storage', 'mcap', 'Storage plugin of the bag: mcap or sqlite3.'),
     ('use_sim_time', 'false', 'The simulator publishes /clock and the other nodes run on it.'),
     ('stop_at_end', 'true', 'End the launch when the flight is done: true or false.'),
+    ('engines', '1', 'Engines: 1 runs the one-engine nodes; N > 1 (up to 999) runs N engines '
+     '(engine01 ...) on the three fleet nodes, each with its own flight spread over the '
+     'envelope (altitude 0) or at altitude (otherwise); no bag, no use_sim_time.'),
 )
 
 
@@ -65,6 +81,11 @@ def _suite(context):
     recording = bool(arg['bag'])
     config = Path(get_package_share_directory('lpv_ident')) / 'config'
     namespace = arg['namespace']
+    engines = _number('engines', arg['engines'], int)
+    if not 1 <= engines <= MAX_ENGINES:
+        raise ValueError(f'launch argument engines: must be in [1, {MAX_ENGINES}], got {engines}')
+    if engines > 1:
+        return _fleet(arg, engines, speed_up, config)
 
     def node(name: str, files, values: dict) -> Node:
         return Node(package='lpv_ident', executable=name, name=name, namespace=namespace,
@@ -93,6 +114,50 @@ def _suite(context):
         actions.append(RegisterEventHandler(OnProcessExit(
             target_action=simulator,
             on_exit=[EmitEvent(event=Shutdown(reason='the flight is done'))])))
+    return actions
+
+
+def _fleet(arg: dict, engines: int, speed_up: float, config: Path) -> list:
+    """Build the fleet nodes of ``engines`` engines: consumers first, the simulator last."""
+    for name, given in (('bag', bool(arg['bag'])),
+                        ('use_sim_time', _flag('use_sim_time', arg['use_sim_time']))):
+        if given:
+            raise ValueError(f'launch argument {name}: needs engines:=1 (the fleet nodes have '
+                             'no recorder and no /clock)')
+    defaults = {'scenario': arg['scenario'], 'noise': _flag('noise', arg['noise'])}
+    altitude = _number('altitude', arg['altitude'])
+    if altitude != 0.0:
+        defaults['altitude_m'] = altitude
+    duration = _number('duration', arg['duration'])
+    if duration:
+        defaults['duration_s'] = duration
+    stop_at_end = _flag('stop_at_end', arg['stop_at_end'])
+    try:
+        spec = FleetSpec.spread(engines, defaults)
+    except InputError as exc:
+        raise ValueError(f'launch arguments: {exc}') from None
+    settings = GroupSettings(speed_up=speed_up, horizon=_number('horizon', arg['horizon'], int),
+                             wait_for_subscribers=2, exit_when_done=stop_at_end)
+    identifier = load_ros_parameters(config / 'identifier.yaml', 'identifier')
+    params = group_parameters(spec, spec.namespaces, settings, identifier)
+    # One plain params file (launch_ros would write the lists of a dict as Python tuples,
+    # which no strict YAML reader takes), removed when the launch shuts down.
+    workdir = Path(tempfile.mkdtemp(prefix='lpv_fleet_launch_'))
+    params_file = workdir / 'fleet.yaml'
+    params_file.write_text(yaml.safe_dump({f'/**/{role}': {'ros__parameters': values}
+                                           for role, values in params.items()}),
+                           encoding='utf-8')
+    nodes = {role: Node(package='lpv_ident', executable=role, name=role,
+                        namespace=arg['namespace'], output='screen', emulate_tty=False,
+                        parameters=[str(params_file)])
+             for role in params}
+    simulator = nodes.pop('fleet_simulator')
+    actions = list(nodes.values()) + [simulator, RegisterEventHandler(OnShutdown(
+        on_shutdown=[OpaqueFunction(function=lambda _: shutil.rmtree(workdir, True))]))]
+    if stop_at_end:
+        actions.append(RegisterEventHandler(OnProcessExit(
+            target_action=simulator,
+            on_exit=[EmitEvent(event=Shutdown(reason='every flight is done'))])))
     return actions
 
 

@@ -210,6 +210,47 @@ class FleetSpec:
         return params
 
 
+@dataclass(frozen=True)
+class GroupSettings:
+    """How one group of engines runs: the settings its three processes share."""
+
+    speed_up: float = 1.0
+    horizon: int = 5
+    #: Subscriptions of each engine's sample topic a simulator waits for before its flight.
+    wait_for_subscribers: int = 2
+    exit_when_done: bool = False
+    prior_error: bool = False
+    state_dir: str = ''
+    #: The predictor stages inside the identifier process (no fleet_predictor).
+    combined: bool = False
+
+
+def group_parameters(spec: 'FleetSpec', group: Sequence[str], settings: GroupSettings,
+                     identifier: Mapping[str, object]) -> Dict[str, dict]:
+    """
+    Return ``{role: parameters}`` of the processes serving the engines ``group``.
+
+    Roles ``fleet_identifier`` (``identifier``: the shared MLOS-ELM settings, e.g. of
+    config/identifier.yaml), ``fleet_predictor`` (not with ``combined``) and
+    ``fleet_simulator`` (each engine's flight from ``spec``). The fleet runner and the launch
+    file start the same processes from these.
+    """
+    sim = spec.simulator_parameters(group)
+    sim.update(speed_up=float(settings.speed_up),
+               wait_for_subscribers=int(settings.wait_for_subscribers),
+               exit_when_done=bool(settings.exit_when_done), publish_signals=False)
+    ident = dict(identifier, engines=list(group), publish_prior_error=bool(settings.prior_error))
+    if settings.state_dir:
+        ident['state_dir'] = str(Path(settings.state_dir).resolve())
+    params = {'fleet_identifier': ident}
+    if settings.combined:
+        ident.update(forecast=True, horizon=int(settings.horizon))
+    else:
+        params['fleet_predictor'] = {'engines': list(group), 'horizon': int(settings.horizon)}
+    params['fleet_simulator'] = sim
+    return params
+
+
 def _mapping(value, where: str) -> dict:
     if value is None:
         return {}

@@ -28,7 +28,8 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 from lpv_ident.ros import runner
-from lpv_ident.ros.fleet import chunks, FleetSpec, summary_table
+from lpv_ident.ros.fleet import (chunks, FleetSpec, group_parameters, GroupSettings,
+                                 summary_table)
 from lpv_ident.ros.fleet_monitor import FleetMonitor
 from lpv_ident.utils.params_file import load_ros_parameters
 from lpv_ident.utils.resources import config_dir
@@ -121,26 +122,18 @@ def readers(args) -> Tuple[int, int]:
 
 def process_parameters(spec: FleetSpec, args) -> Dict[str, dict]:
     """``{node name: ros__parameters}`` of every process: one of each role per engine group."""
-    consumers = readers(args)[0]
     groups = chunks(spec.namespaces, args.engines_per_process)
     # The shipped MLOS-ELM settings (config/identifier.yaml), shared by every engine.
     identifier = load_ros_parameters(config_dir() / 'identifier.yaml', 'identifier')
+    settings = GroupSettings(speed_up=args.speed_up, horizon=args.horizon,
+                             wait_for_subscribers=readers(args)[0],
+                             prior_error=args.prior_error, state_dir=args.state_dir,
+                             combined=args.combined)
     params = {}
     for i, group in enumerate(groups, start=1):
         suffix = f'_{i}' if len(groups) > 1 else ''
-        sim = spec.simulator_parameters(group)
-        sim.update(speed_up=float(args.speed_up), wait_for_subscribers=consumers,
-                   exit_when_done=False, publish_signals=False)
-        ident = dict(identifier, engines=list(group), publish_prior_error=bool(args.prior_error))
-        if args.state_dir:
-            ident['state_dir'] = str(Path(args.state_dir).resolve())
-        if args.combined:
-            ident.update(forecast=True, horizon=args.horizon)
-        else:
-            params[f'fleet_predictor{suffix}'] = {'engines': list(group),
-                                                  'horizon': args.horizon}
-        params[f'fleet_identifier{suffix}'] = ident
-        params[f'fleet_simulator{suffix}'] = sim
+        for role, values in group_parameters(spec, group, settings, identifier).items():
+            params[role + suffix] = values
     # '/**/' matches the node in any namespace (--namespace moves the whole fleet).
     return {f'/**/{name}': {'ros__parameters': values} for name, values in params.items()}
 

@@ -1,13 +1,16 @@
-"""``ros2 launch lpv_ident lpv_ident.launch.py``: the suite to the end, Ctrl-C at any moment."""
+"""``ros2 launch lpv_ident lpv_ident.launch.py``: the suite, Ctrl-C at any moment, a fleet."""
 
 import signal
 import time
 
 from installed import clean_output
 from lpv_ident.ros import bag
-from lpv_ident.ros.qos import STREAM_SUB_QOS
+from lpv_ident.ros.model_codec import decode_model
+from lpv_ident.ros.qos import MODEL_SUB_QOS, STREAM_SUB_QOS
+import numpy as np
 import pytest
 from ros_helpers import Probe
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 import yaml
 
@@ -72,4 +75,34 @@ def test_a_bad_launch_argument_is_named_before_any_node_starts(ros):
     result = ros.start(*LAUNCH, 'speed_up:=fast')
     assert result.wait(timeout=60) != 0
     assert "launch argument speed_up: expected a number, got 'fast'" in result.output
+    assert 'process started' not in result.output
+
+
+def test_engines_2_launches_a_fleet_whose_two_engines_both_get_their_models(ros):
+    probe = Probe(ros.domain_id)
+    try:
+        # Transient local: the models reach this probe whenever it matches the publishers.
+        models = {e: probe.collect(Float64MultiArray, f'{e}/model', MODEL_SUB_QOS)
+                  for e in ('engine01', 'engine02')}
+        job = ros.start(*LAUNCH, 'engines:=2', 'duration:=2.0', 'speed_up:=10.0')
+        assert job.wait(timeout=120) == 0, job.output
+        for process in ('fleet_identifier-1', 'fleet_predictor-2', 'fleet_simulator-3'):
+            assert f'[INFO] [{process}]: process has finished cleanly' in job.output, job.output
+        assert clean_output(job.output) == [], job.output
+        # 2 s of flight: samples k = 0..100, a model of each.
+        probe.spin_until(lambda: all(len(m) == 101 for m in models.values()), timeout=20,
+                         what='101 models of each engine')
+        decoded = {e: [decode_model(m) for m in ms] for e, ms in models.items()}
+        for engine_models in decoded.values():
+            assert [m.k for m in engine_models] == list(range(101))
+        # Each engine flew its own flight (the spread): their models differ.
+        assert not np.array_equal(decoded['engine01'][-1].A, decoded['engine02'][-1].A)
+    finally:
+        probe.close()
+
+
+def test_a_fleet_launch_refuses_what_the_fleet_nodes_cannot_do(ros, tmp_path):
+    result = ros.start(*LAUNCH, 'engines:=2', f'bag:={tmp_path / "bag"}')
+    assert result.wait(timeout=60) != 0
+    assert 'launch argument bag: needs engines:=1' in result.output
     assert 'process started' not in result.output
