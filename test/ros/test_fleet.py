@@ -155,14 +155,20 @@ def decode_model_bytes(raw):
     return decode_model(holder)
 
 
+def train_and_save(state, rows, encoder, save_at) -> None:
+    """Identify ``rows`` on a fresh engine with state file ``state``; save after ``save_at``."""
+    trained = EngineIdentifier('engine01', IdentifierConfig(), str(state))
+    for k, row in enumerate(rows):
+        trained.on_sample(sample_bytes(encoder, k, row))
+        if k in save_at:
+            assert trained.save() is None and state.is_file()
+
+
 def test_an_unreadable_state_file_restarts_that_engine_fresh_and_is_kept(tmp_path):
     rows = engine_like_rows(40, seed=4)
     encoder = SerializedSampleEncoder(ROW_NAMES, stream_id=1)
     good_file = tmp_path / 'engine01.npz'
-    trained = EngineIdentifier('engine01', IdentifierConfig(), str(good_file))
-    for k, row in enumerate(rows):
-        trained.on_sample(sample_bytes(encoder, k, row))
-    assert trained.save() is None and good_file.is_file()
+    train_and_save(good_file, rows, encoder, save_at=(39,))
     bad_file = tmp_path / 'engine02.npz'
     bad_file.write_bytes(b'not a state file')
     restored = EngineIdentifier('engine01', IdentifierConfig(), str(good_file))
@@ -183,11 +189,8 @@ def test_a_refused_state_file_falls_back_to_the_previous_one_of_that_engine(tmp_
     rows = engine_like_rows(60, seed=6)
     encoder = SerializedSampleEncoder(ROW_NAMES, stream_id=1)
     state = tmp_path / 'engine01.npz'
-    trained = EngineIdentifier('engine01', IdentifierConfig(), str(state))
-    for k, row in enumerate(rows):
-        trained.on_sample(sample_bytes(encoder, k, row))
-        if k in (29, 59):   # two saves: the first one is kept as engine01.npz.prev
-            assert trained.save() is None
+    # Two saves: the first one is kept as engine01.npz.prev.
+    train_and_save(state, rows, encoder, save_at=(29, 59))
     data = bytearray(state.read_bytes())
     data[len(data) // 2] ^= 0xFF   # a flipped byte: the checksum refuses the file
     state.write_bytes(bytes(data))

@@ -16,6 +16,7 @@ per-engine work is :class:`lpv_ident.ros.fleet_stages.EngineIdentifier` (and
 ``EnginePredictor``).
 """
 
+from dataclasses import replace
 from pathlib import Path
 import sys
 from typing import Optional
@@ -29,6 +30,7 @@ from lpv_ident.ros.fleet_parameters import engine_list, engines_spec, predictor_
 from lpv_ident.ros.fleet_stages import EngineIdentifier, EnginePredictor
 from lpv_ident.ros.messages import diagnostic_array
 from lpv_ident.ros.node_main import run
+from lpv_ident.ros.nodes import identifier_node
 from lpv_ident.ros.parameters import (config_specs, diagnostics_period_spec, guard_settings,
                                       guard_specs, NodeParameters, overrides_of,
                                       sample_durability_spec, Spec)
@@ -39,6 +41,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+#: The one-engine identifier's settings, which mean the same here for every engine.
+_ONE = {spec.name: spec for spec in identifier_node.NODE_SPECS}
 #: The node's own parameters besides ``engines``; every IdentifierConfig field is one too
 #: (shared by the engines, read-only), and with ``forecast`` the predictor's ``horizon`` and
 #: ``window``.
@@ -46,13 +50,14 @@ NODE_SPECS = (
     Spec('state_dir', '', "Directory of the engines' state files, one per engine "
          '(<state_dir>/<engine key>.npz, the identifier state format), saved on exit and every '
          'save_every samples, restored at start when load_state; empty = no persistence.'),
-    Spec('load_state', True, "Restore each engine's state file at start when it exists."),
-    Spec('save_every', 0, "Also save each engine's state every this many of its accepted "
-         'samples (0 = on exit only).', low=0, high=10**9, live=True),
-    Spec('model_history_depth', 1000, 'Models each transient-local model publisher keeps for '
-         'late joiners (1 = the latest only).', low=1, high=100000),
-    Spec('publish_prior_error', True, 'Publish the Eq. 15 a-priori error (%) of every '
-         'training pair on <engine>/prior_error (the publishers exist only when true).'),
+    replace(_ONE['load_state'], description="Restore each engine's state file at start when "
+            'it exists.'),
+    replace(_ONE['save_every'], description="Also save each engine's state every this many of "
+            'its accepted samples (0 = on exit only).'),
+    _ONE['model_history_depth'],
+    replace(_ONE['publish_prior_error'], live=False, description='Publish the Eq. 15 '
+            'a-priori error (%) of every training pair on <engine>/prior_error (the '
+            'publishers exist only when true).'),
     Spec('forecast', False, "Also run each engine's predictor here, fed in-process (no "
          'sample or model hop to a predictor process); publishes <engine>/forecast and '
          '<engine>/forecast_error.'),
