@@ -223,6 +223,8 @@ class GroupSettings:
     state_dir: str = ''
     #: The predictor stages inside the identifier process (no fleet_predictor).
     combined: bool = False
+    #: Durability of the sample topics, offered and requested (docs/ros_interface.md).
+    sample_durability: str = 'volatile'
 
 
 def group_parameters(spec: 'FleetSpec', group: Sequence[str], settings: GroupSettings,
@@ -238,15 +240,18 @@ def group_parameters(spec: 'FleetSpec', group: Sequence[str], settings: GroupSet
     sim = spec.simulator_parameters(group)
     sim.update(speed_up=float(settings.speed_up),
                wait_for_subscribers=int(settings.wait_for_subscribers),
-               exit_when_done=bool(settings.exit_when_done), publish_signals=False)
-    ident = dict(identifier, engines=list(group), publish_prior_error=bool(settings.prior_error))
+               exit_when_done=bool(settings.exit_when_done), publish_signals=False,
+               sample_durability=settings.sample_durability)
+    ident = dict(identifier, engines=list(group), publish_prior_error=bool(settings.prior_error),
+                 sample_durability=settings.sample_durability)
     if settings.state_dir:
         ident['state_dir'] = str(Path(settings.state_dir).resolve())
     params = {'fleet_identifier': ident}
     if settings.combined:
         ident.update(forecast=True, horizon=int(settings.horizon))
     else:
-        params['fleet_predictor'] = {'engines': list(group), 'horizon': int(settings.horizon)}
+        params['fleet_predictor'] = {'engines': list(group), 'horizon': int(settings.horizon),
+                                     'sample_durability': settings.sample_durability}
     params['fleet_simulator'] = sim
     return params
 

@@ -110,13 +110,22 @@ class FleetMonitor(Node):
                     taken += 1
         return taken
 
-    def matched(self, sample_readers: int, model_readers: int) -> bool:
+    def sample_readers(self) -> int:
+        """Return the fewest subscriptions any engine's sample topic has in the graph now."""
+        return min(self.count_subscribers(self.resolve_topic_name(f'{r.namespace}/sample'))
+                   for r in self.engines)
+
+    def matched(self, sample_readers: int, model_readers: int,
+                consumers: Sequence[str] = ()) -> bool:
         """
         Return whether every engine's topics are wired up in the ROS graph.
 
         ``sample_readers`` subscriptions on each sample topic (identifier, predictor, this
-        monitor when it measures latency), a model publisher and ``model_readers`` model
-        subscriptions: then no early model waits for discovery (which would show as latency).
+        monitor when it measures latency), among them a node named after each of
+        ``consumers`` (``fleet_identifier``, ``fleet_predictor``: another reader, such as a
+        remote consumer, does not stand in for them), a model publisher and ``model_readers``
+        model subscriptions: then no early model waits for discovery (which would show as
+        latency).
         """
         for record in self.engines:
             sample = self.resolve_topic_name(f'{record.namespace}/sample')
@@ -125,6 +134,11 @@ class FleetMonitor(Node):
                     or self.count_publishers(model) < 1
                     or self.count_subscribers(model) < model_readers):
                 return False
+            if consumers:
+                names = [info.node_name for info in self.get_subscriptions_info_by_topic(
+                    sample)]
+                if not all(any(n.startswith(role) for n in names) for role in consumers):
+                    return False
         return True
 
     def engine_done(self, record: _EngineRecord) -> bool:

@@ -82,6 +82,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--combined', action='store_true',
                         help='identifier and predictor stages in one process per engine group '
                              '(fed in-process: two fewer message hops per sample)')
+    parser.add_argument('--sample-durability', choices=('volatile', 'transient_local'),
+                        default='volatile',
+                        help='durability of the sample topics (transient_local: a late reader '
+                             'also gets the last 1000 samples of each engine)')
     parser.add_argument('--prior-error', action='store_true',
                         help="publish every engine's prior_error topic (off in a fleet)")
     parser.add_argument('--no-latency', action='store_true',
@@ -128,7 +132,8 @@ def process_parameters(spec: FleetSpec, args) -> Dict[str, dict]:
     settings = GroupSettings(speed_up=args.speed_up, horizon=args.horizon,
                              wait_for_subscribers=readers(args)[0],
                              prior_error=args.prior_error, state_dir=args.state_dir,
-                             combined=args.combined)
+                             combined=args.combined,
+                             sample_durability=args.sample_durability)
     params = {}
     for i, group in enumerate(groups, start=1):
         suffix = f'_{i}' if len(groups) > 1 else ''
@@ -167,10 +172,10 @@ class Fleet:
         self.monitor = FleetMonitor(spec.namespaces, latency=not args.no_latency,
                                     horizon=args.horizon, context=self.context)
 
-    def _command(self, name: str) -> List[str]:
+    def _command(self, name: str, *extra: str) -> List[str]:
         role = name.rstrip('_0123456789')
         cmd = [sys.executable, '-m', MODULES[role], '--ros-args', '-r', f'__node:={name}',
-               '--params-file', self._params_file.name]
+               '--params-file', self._params_file.name, *extra]
         if self.args.namespace:
             cmd += ['-r', f'__ns:={self.args.namespace}']
         return cmd
@@ -187,19 +192,24 @@ class Fleet:
                 return
             self._start(name)
         deadline = time.monotonic() + 120.0 + 2.0 * len(self.spec.namespaces)
-        while not self.monitor.matched(*readers(self.args)) and not STOP.requested:
+        consumers = ('fleet_identifier',) + (() if self.args.combined else ('fleet_predictor',))
+        while not self.monitor.matched(*readers(self.args), consumers) and not STOP.requested:
             problem = self.failed()
             if problem or time.monotonic() > deadline:
                 raise InputError(problem or 'the identifiers/predictors never subscribed')
             self.monitor.poll()
             time.sleep(0.05)
+        # Samples are volatile: a flight waits for every reader there is now (the fleet's and
+        # any other, such as a remote consumer), so that none of them misses its first samples
+        # because the simulator discovered the others first.
+        present = self.monitor.sample_readers()
         for name in [n for n in names if n.startswith('fleet_simulator')]:
             if STOP.requested:
                 return
-            self._start(name)
+            self._start(name, '-p', f'wait_for_subscribers:={present}')
 
-    def _start(self, name: str) -> None:
-        self.processes[name] = subprocess.Popen(self._command(name), env=self.env,
+    def _start(self, name: str, *extra: str) -> None:
+        self.processes[name] = subprocess.Popen(self._command(name, *extra), env=self.env,
                                                 start_new_session=True,
                                                 preexec_fn=_DieWithRunner())
 

@@ -250,21 +250,24 @@ def test_two_fleets_in_one_domain_exchange_no_message(tmp_path):
     probe = Probe(domain)
     topics = [f'/{fleet}/{engine}' for fleet in ('fleet_a', 'fleet_b')
               for engine in ('engine01', 'engine02')]
-    samples = {t: probe.collect(JointState, f'{t}/sample', sample_sub_qos())
+    # Transient-local samples: this probe gets every one whenever it matches the simulators.
+    samples = {t: probe.collect(JointState, f'{t}/sample', sample_sub_qos('transient_local'))
                for t in topics}
     models = {t: probe.collect(Float64MultiArray, f'{t}/model', MODEL_SUB_QOS) for t in topics}
-    runs = [start_fleet(tmp_path, 'fleet_a', domain, '--duration', '3', '--speed-up', '3'),
+    durable = ('--sample-durability', 'transient_local')
+    runs = [start_fleet(tmp_path, 'fleet_a', domain, '--duration', '3', '--speed-up', '3',
+                        *durable),
             start_fleet(tmp_path, 'fleet_b', domain, '--duration', '3', '--speed-up', '3',
-                        '--altitude', '3000', '--combined')]
+                        '--altitude', '3000', '--combined', *durable)]
     publishers = dict.fromkeys(topics, 0)   # the most sample publishers seen per engine
 
     def all_models():
         for topic in topics:
             publishers[topic] = max(publishers[topic],
                                     probe.node.count_publishers(f'{topic}/sample'))
-        return all(len(models[t]) == 151 for t in topics)
+        return all(len(models[t]) == len(samples[t]) == 151 for t in topics)
     try:
-        probe.spin_until(all_models, 150, "every engine's 151 models")
+        probe.spin_until(all_models, 150, "every engine's 151 samples and models")
         for proc, log in runs:
             proc.wait(timeout=90)
     finally:
