@@ -27,19 +27,21 @@ def set_stamp(stamp, ns: int) -> None:
 
 
 def diagnostic_array(node, values: dict, level: bytes, message: str,
-                     stamp_ns: Optional[int] = None) -> DiagnosticArray:
+                     stamp_ns: Optional[int] = None, name: str = '') -> DiagnosticArray:
     """
-    Build a one-status DiagnosticArray named after the node's fully qualified name.
+    Build a one-status DiagnosticArray, named ``name`` or the node's fully qualified name.
 
     ``stamp_ns`` is the time the report describes, on the time base of the data (the stamp of
-    the latest sample handled: simulated time); None takes the node clock's now.
+    the latest sample handled: simulated time); None takes the node clock's now. A
+    multi-engine node names each engine's status after the engine (``/engine01/identifier``),
+    as a one-engine node in that namespace would be named.
     """
     msg = DiagnosticArray()
     if stamp_ns is None:
         msg.header.stamp = node.get_clock().now().to_msg()
     else:
         set_stamp(msg.header.stamp, stamp_ns)
-    status = DiagnosticStatus(level=level, name=node.get_fully_qualified_name(),
+    status = DiagnosticStatus(level=level, name=name or node.get_fully_qualified_name(),
                               message=message, hardware_id='lpv_ident')
     status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
     msg.status = [status]

@@ -29,7 +29,9 @@ from typing import Dict, Optional
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import bag
-from lpv_ident.ros.model_codec import decode_model, encode_model
+from lpv_ident.ros.cdr import MultiArrayReader
+from lpv_ident.ros.model_codec import encode_model, SerializedModelDecoder
+from lpv_ident.ros.sample_serialized import SerializedSampleDecoder
 from lpv_ident.ros.sequence_guard import GuardSettings
 from lpv_ident.ros.stages import ErrorStats, IdentifierStage, PredictorStage
 from lpv_ident.utils.params_file import load_ros_parameters
@@ -65,29 +67,32 @@ def find_topic(path, msgtype: str, suffix: str) -> str:
 
 
 def replay(path, stage: IdentifierStage, horizon: int = 5,
-           sample_topic: Optional[str] = None) -> ReplayResult:
-    """Run ``stage`` (and a predictor of ``horizon``) over the samples of the bag at ``path``."""
+           sample_topic: Optional[str] = None, keep_models: bool = True) -> ReplayResult:
+    """
+    Run ``stage`` (and a predictor of ``horizon``) over the samples of the bag at ``path``.
+
+    ``keep_models`` keeps every model's message data (``result.models``), to compare with the
+    recorded ones; without it the models are not encoded at all.
+    """
     topic = sample_topic or find_topic(path, JOINT_STATE, 'sample')
     predictor = PredictorStage(horizon=horizon, guard=stage.guard.settings)
     result = ReplayResult(sample_topic=topic)
     stage.warm_up()
     start = time.perf_counter()
+    decoder = SerializedSampleDecoder()   # the bytes as received, as the fleet nodes read them
     for message in bag.read_messages(path, topics=[topic]):
-        try:
-            msg = bag.deserialize(message.rawdata, JOINT_STATE)
-        except (ValueError, IndexError, TypeError, KeyError, UnicodeDecodeError) as exc:
+        out = stage.process_serialized(message.rawdata, decoder)
+        if out.reason == 'malformed':   # bytes that are no JointState: the bag is broken
             raise bag.BagError(f'bag {path}: a {topic} message does not decode as '
-                               f'{JOINT_STATE} ({type(exc).__name__}: {exc})') from exc
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        out = stage.process(msg.name, msg.position, stamp_ns)
+                               f'{JOINT_STATE} ({out.detail})')
         result.n_samples += 1
         for item in (*out.released, out):
             if not item.accepted:
                 continue
             predictor.add_sample(item.sample)
             if item.model is not None:
-                _, data = encode_model(item.model)
-                result.models[item.model.k] = data
+                if keep_models:
+                    result.models[item.model.k] = encode_model(item.model)[1]
                 # The predictor node sees the decoded message; decoding is exact (model_codec).
                 predictor.add_model(item.model)
     result.elapsed_s = time.perf_counter() - start
@@ -108,10 +113,10 @@ def recorded_models(path, model_topic: Optional[str] = None) -> RecordedModels:
     """Return ``{k: data}`` of the model messages in the bag (decoded and checked)."""
     topic = model_topic or find_topic(path, MULTI_ARRAY, 'model')
     models = RecordedModels()
+    decoder, reader = SerializedModelDecoder(), MultiArrayReader()   # straight from the bytes
     for message in bag.read_messages(path, topics=[topic]):
         try:
-            msg = bag.deserialize(message.rawdata, MULTI_ARRAY)
-            models[decode_model(msg).k] = np.asarray(msg.data, dtype=np.float64)
+            models[decoder.decode(message.rawdata).k] = reader.read(message.rawdata)[1].copy()
         except (InputError, ValueError, IndexError, TypeError, KeyError, UnicodeDecodeError):
             models.undecodable += 1
     return models

@@ -23,11 +23,14 @@ NODE_TOOLS = {
     'predictor': 'lpv_ident.ros.nodes.predictor_node:main',
     'recorder': 'lpv_ident.ros.nodes.recorder_node:main',
     'mpc_controller': 'lpv_ident.ros.nodes.mpc_controller_node:main',
-    'run_pipeline': 'lpv_ident.ros.runner:main',
+    'fleet_simulator': 'lpv_ident.ros.nodes.fleet_simulator_node:main',
+    'fleet_identifier': 'lpv_ident.ros.nodes.fleet_identifier_node:main',
+    'fleet_predictor': 'lpv_ident.ros.nodes.fleet_predictor_node:main',
+    'run_pipeline': 'lpv_ident.ros.fleet_runner:main',
 }
 #: Offline tools: a Ctrl-C raises KeyboardInterrupt as in any Python program.
 OFFLINE_TOOLS = {
-    'replay_bag': 'lpv_ident.ros.replay:main',
+    'replay_bag': 'lpv_ident.ros.fleet_replay:main',
     'recover_bag': 'lpv_ident.ros.bag_recovery:main',
     'identify_offline': 'lpv_ident.evaluation.offline:main',
     'evaluate': 'lpv_ident.evaluation.cli:main',
@@ -83,6 +86,21 @@ def recorder():
 def mpc_controller():
     """``ros2 run lpv_ident mpc_controller``."""
     return start('mpc_controller')
+
+
+def fleet_simulator():
+    """``ros2 run lpv_ident fleet_simulator``."""
+    return start('fleet_simulator')
+
+
+def fleet_identifier():
+    """``ros2 run lpv_ident fleet_identifier``."""
+    return start('fleet_identifier')
+
+
+def fleet_predictor():
+    """``ros2 run lpv_ident fleet_predictor``."""
+    return start('fleet_predictor')
 
 
 def run_pipeline():

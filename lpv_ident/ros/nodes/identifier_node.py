@@ -13,13 +13,14 @@ from dataclasses import replace
 from pathlib import Path
 import sys
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros.config_parameters import IDENTIFIER_FIELDS
 from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp, stamp_ns
 from lpv_ident.ros.model_codec import encode_model
 from lpv_ident.ros.node_main import run
+from lpv_ident.ros.node_status import IdentifierStatus
 from lpv_ident.ros.parameters import (config_specs, diagnostics_period_spec, guard_settings,
                                       guard_specs, NodeParameters, ParameterError,
                                       sample_durability_spec, Spec)
@@ -99,7 +100,7 @@ class IdentifierNode(Node):
         self.diag_timer = self.create_timer(values['diagnostics_period_s'],
                                             self.publish_diagnostics)
         self._model_msg, self._layout = Float64MultiArray(), None
-        self._seen = {}
+        self._status = IdentifierStatus()
         self._since_save = 0
         self.n_save_failures = 0
         self._last_stamp_ns = 0
@@ -185,56 +186,10 @@ class IdentifierNode(Node):
         msg.data = float_array(data)
         return msg
 
-    def _since_last(self, key: str, value: int) -> int:
-        """Return how much the counter ``key`` grew since the previous report."""
-        grown = value - self._seen.get(key, 0)
-        self._seen[key] = value
-        return grown
-
     def publish_diagnostics(self) -> None:
         """Publish counters, rejections, losses, covariance health and the last errors."""
-        stage = self.stage
-        values = stage.diagnostics()
-        values['save_failures'] = str(self.n_save_failures)
-        rejected = self._since_last('rejected', sum(stage.rejected.values()))
-        other = self._since_last('other', stage.rejected.get('other_stream', 0))
-        jumps = self._since_last('jumps', sum(stage.rejected.get(r, 0) for r in (
-            'index_jump', 'stamp_jump', 'stamp_order')))
-        moves = self._since_last('moves', stage.guard.n_resyncs + stage.guard.n_stream_switches)
-        accepted = self._since_last('accepted', stage.identifier.n_samples)
-        missing = self._since_last('missing', stage.guard.samples_missing)
-        failures = self._since_last('failures', self.n_save_failures)
-        level, message = DiagnosticStatus.OK, 'identifying'
-        if values.get('P.positive_definite') == 'False':
-            level, message = DiagnosticStatus.ERROR, 'covariance P lost positive definiteness'
-        elif other:
-            level = DiagnosticStatus.ERROR
-            message = (f'two sources on the sample topic: {other} sample(s) of a stream other '
-                       f'than {stage.guard.stream_id} rejected since last report')
-        elif failures:
-            level, message = DiagnosticStatus.ERROR, f'{failures} state save(s) failed'
-        elif not accepted and (jumps or stage.guard.n_held):
-            # Samples keep coming and none continues the sequence: not a replay (those are
-            # only WARN below), the source has jumped or the stream is blocked.
-            level = DiagnosticStatus.ERROR
-            message = (f'no sample accepted since last report: {jumps} jump(s) rejected, '
-                       f'{stage.guard.n_held} held')
-        elif jumps or moves or stage.guard.n_held:
-            level = DiagnosticStatus.WARN
-            message = (f'sequence: {jumps} jump(s) rejected, {stage.guard.n_held} held, '
-                       f'{moves} resynchronization(s) since last report')
-        elif rejected:
-            level = DiagnosticStatus.WARN
-            message = f'{rejected} sample(s) rejected since last report'
-        elif missing:
-            level = DiagnosticStatus.WARN
-            message = f'{missing} sample(s) lost upstream since last report'
-        elif stage.n_models == 0:
-            message = 'waiting for samples'
-        elif values.get('model.valid') == 'False':
-            level = DiagnosticStatus.WARN
-            message = f'model not to be trusted: {values["model.reasons"]}'
-        self.diag_pub.publish(diagnostic_array(self, values, level, message,
+        level, message, values = self._status.report(self.stage, self.n_save_failures)
+        self.diag_pub.publish(diagnostic_array(self, values, bytes([level]), message,
                                                self._last_stamp_ns))
 
     def destroy_node(self):

@@ -14,10 +14,11 @@ to the Eq. 20 prediction) and ``diagnostics``. The numerics live in
 import sys
 
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp, stamp_ns
 from lpv_ident.ros.model_codec import SerializedModelDecoder
 from lpv_ident.ros.node_main import run
+from lpv_ident.ros.node_status import PredictorStatus
 from lpv_ident.ros.parameters import (diagnostics_period_spec, guard_settings, guard_specs,
                                       NodeParameters, ParameterError, sample_durability_spec,
                                       Spec)
@@ -67,7 +68,7 @@ class PredictorNode(Node):
                                     guard=guard_settings(values))
         self.stage.warm_up()
         self.n_bad_models = 0
-        self._lost_seen = 0
+        self._status = PredictorStatus()
         self.n_bad_samples = 0
         self.last_error = ''
         self._last_stamp_ns = 0
@@ -146,27 +147,9 @@ class PredictorNode(Node):
 
     def publish_diagnostics(self) -> None:
         """Publish counts, where every model and forecast went, and the error statistics."""
-        stage = self.stage
-        values = {'samples': stage.n_samples, 'models': stage.n_models,
-                  'forecasts': stage.n_forecasts, 'errors_scored': stage.n_errors,
-                  'stream_resets': stage.n_stream_resets, 'models_rejected': self.n_bad_models,
-                  'samples_rejected': self.n_bad_samples, 'horizon': stage.horizon,
-                  'last_error': self.last_error}
-        values.update({f'loss.{key}': n for key, n in stage.accounting().items()})
-        if stage.stats is not None:
-            for name, mean, worst in zip(stage.stats.names, stage.stats.mean_abs(),
-                                         stage.stats.max_abs):
-                values[f'mean_abs_error_pct.{name}'] = f'{mean:.6g}'
-                values[f'max_abs_error_pct.{name}'] = f'{worst:.6g}'
-        lost = (sum(stage.models_dropped.values()) + sum(stage.forecasts_unscored.values())
-                + stage.guard.samples_missing + sum(stage.samples_rejected.values()))
-        grown, self._lost_seen = lost - self._lost_seen, lost
-        level = DiagnosticStatus.WARN if (self.n_bad_models or grown) else DiagnosticStatus.OK
-        message = 'forecasting' if stage.n_forecasts else 'waiting for models and samples'
-        if grown:
-            message = (f'{grown} sample(s), model(s) or forecast(s) lost since last report '
-                       '(loss.* keys)')
-        self.diag_pub.publish(diagnostic_array(self, values, level, message,
+        level, message, values = self._status.report(self.stage, self.n_bad_models,
+                                                     self.n_bad_samples, self.last_error)
+        self.diag_pub.publish(diagnostic_array(self, values, bytes([level]), message,
                                                self._last_stamp_ns))
 
 
