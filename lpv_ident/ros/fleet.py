@@ -28,6 +28,8 @@ import yaml
 
 #: Largest fleet one runner starts (the names and the ROS graph stay manageable).
 MAX_ENGINES = 999
+#: Samples per engine a fleet predictor keeps by default (its ``window`` parameter).
+FORECAST_WINDOW = 250
 _TOKEN = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
 #: The envelope of the default spread: (field, low, high). Kept inside the identifier's Eq. 5
 #: ranges with no simulator event (the corners were flown: docs/fleet.md).
@@ -247,10 +249,13 @@ def group_parameters(spec: 'FleetSpec', group: Sequence[str], settings: GroupSet
     if settings.state_dir:
         ident['state_dir'] = str(Path(settings.state_dir).resolve())
     params = {'fleet_identifier': ident}
+    # The forecast window must outgrow the horizon (the predictor refuses window <= horizon).
+    window = max(FORECAST_WINDOW, int(settings.horizon) + 1)
     if settings.combined:
-        ident.update(forecast=True, horizon=int(settings.horizon))
+        ident.update(forecast=True, horizon=int(settings.horizon), window=window)
     else:
         params['fleet_predictor'] = {'engines': list(group), 'horizon': int(settings.horizon),
+                                     'window': window,
                                      'sample_durability': settings.sample_durability}
     params['fleet_simulator'] = sim
     return params

@@ -13,7 +13,7 @@ forecasts (the check that none is lost on the way to a consumer).
 from typing import Dict, List, Optional, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
-from lpv_ident.ros.cdr import JointStateReader, MultiArrayReader
+from lpv_ident.ros.cdr import CdrError, JointStateReader, MultiArrayReader
 from lpv_ident.ros.fleet import EngineSummary
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_SUB_QOS
 from lpv_ident.ros.sample_codec import SAMPLE_INDEX
@@ -78,6 +78,8 @@ class FleetMonitor(Node):
                  **kwargs):
         super().__init__(name, **kwargs)
         self.horizon = horizon
+        #: Messages on a watched topic that are not what the fleet nodes send (skipped).
+        self.foreign = 0
         self.engines: List[_EngineRecord] = []
         self._takers = []
         for namespace in namespaces:
@@ -106,7 +108,10 @@ class FleetMonitor(Node):
                     item = sub.handle.take_message(sub.msg_type, sub.raw)
                     if item is None:
                         break
-                    handler(*item)
+                    try:
+                        handler(*item)
+                    except (CdrError, ValueError, IndexError, StopIteration):
+                        self.foreign += 1     # not a message of ours: skipped, counted
                     taken += 1
         return taken
 

@@ -19,7 +19,7 @@ engine the node does not serve is one of them.
 from dataclasses import fields, replace
 from typing import List, Optional, Sequence, Tuple
 
-from lpv_ident.ros.fleet import check_engines, parameter_key
+from lpv_ident.ros.fleet import check_engines, FORECAST_WINDOW, parameter_key
 from lpv_ident.ros.parameters import NodeParameters, overrides_of, ParameterError, Spec
 from lpv_ident.utils.validation import InputError
 
@@ -109,8 +109,8 @@ def predictor_specs(node, with_sample_period: bool = True) -> Tuple[Spec, ...]:
              low=1, high=1000),
         # 5 s per engine at 50 Hz (the one-engine predictor keeps 2000): a fleet's windows are
         # what the garbage collector scans, and 32 engines x 2000 samples take ~20 ms a pass.
-        Spec('window', 250, 'Samples kept per engine to pair models, samples and forecast '
-             'targets.', low=2, high=10**7, constraint='> horizon',
+        Spec('window', FORECAST_WINDOW, 'Samples kept per engine to pair models, samples and '
+             'forecast targets.', low=2, high=10**7, constraint='> horizon',
              check=_window_problem(horizon)),
     ]
     if with_sample_period:

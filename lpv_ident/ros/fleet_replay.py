@@ -140,10 +140,28 @@ def report_table(reports: Sequence[BagReport], wall_s: float, jobs: int) -> str:
     return '\n'.join(lines)
 
 
+#: Options of either replay that take a value (``--jobs 2``), so that the value is no path.
+VALUE_OPTIONS = frozenset(('--jobs', '--params-file', '--node-params-file', '--state-dir',
+                           '--state-file', '--sample-topic', '--model-topic', '--horizon'))
+
+
+def _positional(argv: List[str]) -> List[str]:
+    """Return the positional arguments of ``argv``, wherever the options stand."""
+    out, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg.startswith('-'):
+            skip = arg in VALUE_OPTIONS
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv=None) -> int:
     """Entry point ``replay_bag``: a directory of bags in parallel, or one bag."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    positional = [a for a in argv if not a.startswith('-')]
+    positional = _positional(argv)
     if not positional or not Path(positional[0]).is_dir() or (
             Path(positional[0]) / 'metadata.yaml').is_file():
         return one_bag.main(argv)

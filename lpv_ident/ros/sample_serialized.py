@@ -90,7 +90,7 @@ class SerializedSampleDecoder:
             layout = self._layouts[key] = _Layout(*key)
         usable = layout.usable and positions.size == len(names)
         index = float(positions[layout.index]) if usable else math.nan
-        stream = float(positions[layout.stream]) if layout.stream >= 0 else 0.0
+        stream = float(positions[layout.stream]) if usable and layout.stream >= 0 else 0.0
         if not (math.isfinite(index) and index == int(index) and 0 <= index < MAX_EXACT_INDEX
                 and np.isfinite(positions[layout.required]).all()
                 and math.isfinite(stream) and stream == int(stream)):

@@ -221,3 +221,13 @@ def test_engine_source_sends_what_the_simulator_computes():
     level, message, values = source.diagnostics(waiting=False)
     assert (message, values['samples_published'], values['altitude_m']) == (
         'done', '11', '1500')
+
+
+@pytest.mark.parametrize('combined', [False, True])
+def test_a_long_horizon_gets_a_window_that_outgrows_it(combined):
+    spec = fleet.FleetSpec.spread(2, {})
+    for horizon, window in ((5, fleet.FORECAST_WINDOW), (300, 301)):
+        params = fleet.group_parameters(spec, spec.namespaces, fleet.GroupSettings(
+            horizon=horizon, combined=combined), {})
+        role = params['fleet_identifier' if combined else 'fleet_predictor']
+        assert (role['horizon'], role['window']) == (horizon, window)

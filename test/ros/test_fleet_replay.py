@@ -85,6 +85,8 @@ def test_parallel_and_sequential_replays_agree_and_match_the_one_bag_replay(bags
     means = dict(zip(alone.errors.names, alone.errors.mean_abs()))
     assert {n: m for n, (m, _) in parallel[0].errors_pct.items()} == means
     assert fleet_replay.main([str(bags), '--jobs', '2', '--params-file', '']) == 0
+    # Options may come first: their values are not taken for the directory.
+    assert fleet_replay.main(['--jobs', '2', '--params-file', '', str(bags)]) == 0
 
 
 def test_one_bag_is_the_one_bag_replay(bags, capsys):

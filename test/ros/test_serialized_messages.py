@@ -142,6 +142,7 @@ def test_decoder_gives_what_decode_sample_gives():
     (['sample_index', 'ng_pct'], [1.0, math.inf]),
     (['sample_index', 'stream_id', 'ng_pct'], [1.0, 0.5, 80.0]),
     (['sample_index', 'stream_id', 'ng_pct'], [1.0, math.nan, 80.0]),
+    (['sample_index', 'stream_id', 'ng_pct'], [1.0]),      # fewer positions than names
 ])
 def test_decoder_rejects_exactly_like_decode_sample(names, positions):
     with pytest.raises(sc.SampleError) as expected:
