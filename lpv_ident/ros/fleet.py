@@ -325,7 +325,9 @@ class EngineSummary:
         problems = [f'{role}: {text}' for role, values in (('simulator', simulator),
                                                            ('identifier', identifier),
                                                            ('predictor', predictor))
-                    for text in [values.get('last_error') or values.get('state_error')]
+                    for text in [values.get('last_error') or values.get('state_error'),
+                                 values.get('last_internal_error')
+                                 if count(values, 'internal_errors') > 0 else '']
                     if text]
         return cls(namespace, samples_total=count(simulator, 'samples_total'),
                    samples=count(simulator, 'samples_published'),

@@ -150,12 +150,13 @@ class Fleet:
         self.args = args
         self.spec = spec
         self.parameters = process_parameters(spec, args)
+        # Domain and discovery range settled as for one engine (InputError for a bad domain),
+        # before anything is written.
+        self.env = runner.discovery_environment(args)
         self._params_file = tempfile.NamedTemporaryFile('w', suffix='.yaml', prefix='lpv_fleet_',
                                                         delete=False)
         yaml.safe_dump(self.parameters, self._params_file)
         self._params_file.close()
-        # Domain and discovery range settled as for one engine (InputError for a bad domain).
-        self.env = runner.discovery_environment(args)
         self.processes: Dict[str, subprocess.Popen] = {}
         if self.env.get('ROS_DISCOVERY_SERVER'):
             # A discovery-server client learns only the endpoints matching its own; the monitor

@@ -231,3 +231,13 @@ def test_a_long_horizon_gets_a_window_that_outgrows_it(combined):
             horizon=horizon, combined=combined), {})
         role = params['fleet_identifier' if combined else 'fleet_predictor']
         assert (role['horizon'], role['window']) == (horizon, window)
+
+
+def test_callback_failures_reach_the_summary():
+    fine = {'internal_errors': '0', 'last_internal_error': ''}
+    failing = {'internal_errors': '3', 'last_internal_error': 'ValueError: bad layout'}
+    summary = fleet.EngineSummary.from_diagnostics('engine01', fine, failing,
+                                                   {'last_error': 'model rejected'})
+    assert summary.problems == ['identifier: ValueError: bad layout',
+                                'predictor: model rejected']
+    assert fleet.EngineSummary.from_diagnostics('engine02', fine, fine, fine).problems == []

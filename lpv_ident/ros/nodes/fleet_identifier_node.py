@@ -109,6 +109,9 @@ class FleetIdentifierNode(Node):
             elif engine.state_refused:
                 self.get_logger().warn(f'engine {namespace}: state refused: '
                                        f'{engine.state_refused}')
+            if engine.stage.identifier.config != config:
+                self.get_logger().warn(f'engine {namespace}: restored state has its own '
+                                       'configuration; the parameters given now are ignored')
             model_pub = self.create_publisher(Float64MultiArray, f'{namespace}/model',
                                               model_pub_qos(depth))
             prior_pub = self.create_publisher(JointState, f'{namespace}/prior_error',
