@@ -169,14 +169,9 @@ def main(argv=None) -> int:
     parser.add_argument('directory', help='directory of rosbag2 bags (one per subdirectory)')
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
                         help='worker processes (default: one per CPU)')
-    parser.add_argument('--params-file', default=str(Path('config') / 'identifier.yaml'),
-                        help='identifier parameters (those of the live run)')
-    parser.add_argument('--node-params-file',
-                        default=str(Path('config') / 'identifier_node.yaml'),
-                        help='identifier node parameters: the sequence guard bounds')
+    one_bag.add_stage_options(parser)
     parser.add_argument('--state-dir', default='',
                         help='start each bag from <state-dir>/<bag name>.npz when present')
-    parser.add_argument('--horizon', type=int, default=5)
     args = parser.parse_args(argv)
     try:
         bags = find_bags(args.directory)

@@ -153,20 +153,25 @@ def make_stage(params_file: Optional[str], state_file: Optional[str],
     return IdentifierStage(MLOSELM(config), guard=guard)
 
 
-def main(argv=None) -> int:
-    """Command line: replay a bag, print throughput, errors and the model comparison."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
-    parser.add_argument('bag', help='rosbag2 directory (mcap or sqlite3)')
+def add_stage_options(parser: argparse.ArgumentParser) -> None:
+    """Add the options every replay takes: the identifier's parameters and the horizon."""
     parser.add_argument('--params-file', default=str(Path('config') / 'identifier.yaml'),
                         help='identifier parameters (those of the live run)')
     parser.add_argument('--node-params-file',
                         default=str(Path('config') / 'identifier_node.yaml'),
                         help='identifier node parameters: the sequence guard bounds')
+    parser.add_argument('--horizon', type=int, default=5)
+
+
+def main(argv=None) -> int:
+    """Command line: replay a bag, print throughput, errors and the model comparison."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('bag', help='rosbag2 directory (mcap or sqlite3)')
+    add_stage_options(parser)
     parser.add_argument('--state-file', default='',
                         help='start from this saved identifier state instead')
     parser.add_argument('--sample-topic', default=None)
     parser.add_argument('--model-topic', default=None)
-    parser.add_argument('--horizon', type=int, default=5)
     args = parser.parse_args(argv)
     try:
         guard = guard_settings(args.node_params_file)
