@@ -139,6 +139,25 @@ class Probe:
         self.spin_until(lambda: publisher.get_subscription_count() >= count, timeout,
                         f'{count} subscriber(s) of {publisher.topic_name}')
 
+    def subscriber_gids(self, publisher) -> set:
+        """Return the endpoint GIDs of the subscriptions listed on ``publisher``'s topic."""
+        infos = self.node.get_subscriptions_info_by_topic(publisher.topic_name)
+        return {bytes(info.endpoint_gid) for info in infos}
+
+    def wait_new_subscriber(self, publisher, known_gids: set, timeout: float = 60.0) -> None:
+        """
+        Wait until a subscription not in ``known_gids`` is listed and matched by ``publisher``.
+
+        After a kill -9 the dead process's reader stays matched until its lease expires
+        (about 20 s with Fast DDS), so a plain count does not tell that a restarted node's
+        reader is there: samples published before it matches are lost to it (volatile).
+        """
+        def matched() -> bool:
+            gids = self.subscriber_gids(publisher)
+            return (bool(gids - known_gids)
+                    and publisher.get_subscription_count() >= len(gids))
+        self.spin_until(matched, timeout, f'a new subscriber of {publisher.topic_name}')
+
     def wait_publishers(self, topic: str, count: int = 1, timeout: float = 60.0) -> None:
         """Wait until ``topic`` (relative to the probe) has ``count`` publishers."""
         name = self.node.resolve_topic_name(topic)

@@ -55,6 +55,7 @@ def test_identifier_node_killed_while_saving_every_sample_restarts_from_its_stat
             k += burst
             target = len(s.models) + rng.randint(20, burst - 20)
             s.probe.spin_until(lambda: len(s.models) >= target, what='models while saving')
+            known = s.probe.subscriber_gids(s.sample_pub)
             s.identifier.process.send_signal(signal.SIGKILL)
             s.identifier.process.wait()
             s.identifier = s.start('identifier_node', args)
@@ -64,9 +65,11 @@ def test_identifier_node_killed_while_saving_every_sample_restarts_from_its_stat
             assert 'Traceback' not in s.identifier.output
             restored = IdentifierStage.restore(state).stage
             assert restored.guard.last_k is not None and restored.guard.last_k < k
-            s.probe.wait_subscribers(s.sample_pub, 1)
-        # The kept samples (transient local) reach the restored node too: older ones are
-        # rejected as replays, the rest identified; then the new ones, up to the last.
+            # The killed reader stays matched until its lease ends: wait for the new one.
+            s.probe.wait_new_subscriber(s.sample_pub, known)
+        # Samples that were published but not yet saved at a kill are gone (the sample stream
+        # is volatile): the restored node accepts the jump forward and identifies the new
+        # samples, up to the last.
         s.publish(sample_message(i, rows[i], stream_id=9) for i in range(k, k + 30))
         s.probe.spin_until(lambda: model_codec.decode_model(s.models[-1]).k == k + 29,
                            what='the model of the last sample after three kills')

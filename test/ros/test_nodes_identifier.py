@@ -109,13 +109,14 @@ def test_identifier_restart_from_saved_state_continues_the_model_sequence(suite,
     s.wait_ready(1)
     s.publish(sample_message(k, row, stream_id=3) for k, row in enumerate(rows[:100]))
     s.probe.spin_until(lambda: len(s.models) == 100, what='first 100 models')
+    known = s.probe.subscriber_gids(s.sample_pub)
     assert s.identifier.stop() == 0, s.identifier.output
     assert state.is_file()
     s.identifier = s.start('identifier_node', ['-p', f'state_file:={state}'])
     # The restored identifier offers its latest model at once (transient local).
     s.probe.spin_until(lambda: len(s.models) == 101, what='restored latest model')
     assert model_codec.decode_model(s.models[-1]).k == 99
-    s.probe.wait_subscribers(s.sample_pub, 1)
+    s.probe.wait_new_subscriber(s.sample_pub, known)
     s.publish(sample_message(k, row, stream_id=3) for k, row in enumerate(rows[100:], start=100))
     s.probe.spin_until(lambda: len(s.models) == 201, what='models after the restart')
     decoded = [model_codec.decode_model(m) for m in s.models[101:]]
