@@ -328,9 +328,6 @@ def simulate_figure3(altitude_m: float, noisy: bool, noise_pct: float = 0.2, see
 
     ``flights`` > 1 flies the profile that many times back to back (noise keeps running).
     """
-    config = SimulatorConfig(scenario='figure3', altitude_m=float(altitude_m), noise=bool(noisy),
-                             noise_magnitude=noise_pct / 100.0, seed=int(seed),
-                             duration_s=float(duration_s), heat_sink=bool(heat_sink))
     scenario = None
     if flights > 1:
         one = Scenario.figure3(float(altitude_m))
@@ -341,6 +338,16 @@ def simulate_figure3(altitude_m: float, noisy: bool, noise_pct: float = 0.2, see
                 times.append(start + t)
                 speeds.append(v)
         scenario = Scenario(times, speeds, [float(altitude_m)] * len(times))
+    return simulate_scenario(scenario, altitude_m, noisy, noise_pct, seed, duration_s, heat_sink)
+
+
+def simulate_scenario(scenario: Optional[Scenario], altitude_m: float, noisy: bool,
+                      noise_pct: float = 0.2, seed: int = 0, duration_s: float = 0.0,
+                      heat_sink: bool = True) -> ScenarioData:
+    """Fly ``scenario`` (None = Figure 3) closed loop; raise on a flame-out or divergence."""
+    config = SimulatorConfig(scenario='figure3', altitude_m=float(altitude_m), noise=bool(noisy),
+                             noise_magnitude=noise_pct / 100.0, seed=int(seed),
+                             duration_s=float(duration_s), heat_sink=bool(heat_sink))
     simulator = EngineSimulator(config, scenario)
     run = simulator.run()
     failures = [e for e in simulator.events if e.kind in FATAL_EVENTS]

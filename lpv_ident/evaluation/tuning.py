@@ -1,0 +1,201 @@
+"""
+The tuning flights: where product-mode settings are chosen, apart from the reported cases.
+
+Settings are chosen here, never on the paper's Table 1 cases (the Figure 3 flight at 0-4000 m
+with noise seeds from :func:`lpv_ident.evaluation.experiment.case_seed`). A tuning flight is a
+random speed profile (ramps of 0.2-1.0 m/s^2 between random speeds up to 40 m/s, holds of
+5-20 s; profile seeds 1-4) flown at 500, 1500, 2500 or 3500 m, with 0.2 % noise from noise
+seeds 1001-1004 or without noise. Every flight differs from Figure 3 in speed profile,
+altitude and noise realization.
+
+``python -m lpv_ident.evaluation.tuning --set prefilter_tau_s=0.1`` scores a configuration
+(the shipped one with the given changes) on them: the a-priori k+5 forecast errors against
+the noise-free truth (Table 1's protocol), the one-step errors, the invalid fraction and the
+identified NG eigenvalue at the ends of the holds against the simulator's linearization.
+"""
+
+import argparse
+from dataclasses import dataclass
+import multiprocessing
+import sys
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from lpv_ident.engine.scenario import Scenario
+from lpv_ident.evaluation.experiment import (dynamics_rows, PRODUCT, run_mlos_elm,
+                                             ScenarioData, simulate_scenario, summarize_all,
+                                             Y_NAMES)
+from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.utils.validation import InputError
+import numpy as np
+import yaml
+
+#: (profile seed, altitude m, noise seed) of the four tuning flights.
+TUNING_FLIGHTS = ((1, 500.0, 1001), (2, 1500.0, 1002), (3, 2500.0, 1003), (4, 3500.0, 1004))
+TUNING_DURATION_S = 180.0
+#: Profile limits: speeds (m/s), ramp rates (m/s^2), holds (s).
+MAX_SPEED_MPS = 40.0
+RATE_RANGE_MPS2 = (0.2, 1.0)
+HOLD_RANGE_S = (5.0, 20.0)
+MIN_SPEED_CHANGE_MPS = 5.0
+#: A hold at least this long ends in a trim where the identified dynamics are compared.
+DYNAMICS_HOLD_S = 10.0
+
+
+def tuning_profile(seed: int, altitude_m: float,
+                   duration_s: float = TUNING_DURATION_S) -> Scenario:
+    """Return the random speed profile of ``seed``: holds joined by ramps, from hover."""
+    rng = np.random.default_rng(int(seed))
+    times, speeds = [0.0], [0.0]
+    t, v = 0.0, 0.0
+    while t < duration_s:
+        t += float(rng.uniform(*HOLD_RANGE_S))
+        times.append(t)
+        speeds.append(v)
+        target = v
+        while abs(target - v) < MIN_SPEED_CHANGE_MPS:
+            target = float(rng.uniform(0.0, MAX_SPEED_MPS))
+        t += abs(target - v) / float(rng.uniform(*RATE_RANGE_MPS2))
+        v = target
+        times.append(t)
+        speeds.append(v)
+    return Scenario(times, speeds, [float(altitude_m)] * len(times))
+
+
+def hold_ends_s(profile: Scenario, duration_s: float) -> List[float]:
+    """Return the end times of the profile's holds of at least DYNAMICS_HOLD_S (s)."""
+    ends = []
+    for i in range(len(profile.time_s) - 1):
+        t0, t1 = profile.time_s[i], profile.time_s[i + 1]
+        if (profile.speed_mps[i] == profile.speed_mps[i + 1] and t1 - t0 >= DYNAMICS_HOLD_S
+                and t1 <= duration_s):
+            ends.append(t1)
+    return ends
+
+
+@dataclass(frozen=True)
+class FlightScore:
+    """One configuration on one tuning flight: errors in percent (Y_NAMES order)."""
+
+    index: int
+    altitude_m: float
+    noisy: bool
+    average_pct: Tuple[float, ...]
+    maximum_pct: Tuple[float, ...]
+    one_step_maximum_pct: Tuple[float, ...]
+    invalid_fraction: float
+    ng_eig_error_pct: Tuple[float, ...]
+
+
+def tuning_flight(index: int, noisy: bool, duration_s: float = TUNING_DURATION_S,
+                  noise_pct: float = 0.2) -> Tuple[ScenarioData, Scenario]:
+    """Fly tuning flight ``index`` (0-3) with or without noise."""
+    if not 0 <= int(index) < len(TUNING_FLIGHTS):
+        raise InputError(f'tuning flight {index} does not exist (0-{len(TUNING_FLIGHTS) - 1})')
+    profile_seed, altitude_m, noise_seed = TUNING_FLIGHTS[int(index)]
+    profile = tuning_profile(profile_seed, altitude_m, duration_s)
+    data = simulate_scenario(profile, altitude_m, noisy, noise_pct, noise_seed, duration_s)
+    return data, profile
+
+
+def score_flight(config: IdentifierConfig, index: int, noisy: bool,
+                 duration_s: float = TUNING_DURATION_S, horizon: int = 5) -> FlightScore:
+    """Run ``config`` online over one tuning flight and score it (a-priori errors only)."""
+    data, profile = tuning_flight(index, noisy, duration_s)
+    keep = [int(np.argmin(np.abs(data.t_s - t))) for t in hold_ends_s(profile, data.t_s[-1])]
+    config = config.replace(sample_period_s=float(np.median(np.diff(data.t_s))))
+    run = run_mlos_elm(data, config, horizon, PRODUCT, keep)
+    stats, one_step, _, _, _ = summarize_all(data, {PRODUCT: run})
+    eig = tuple(float(row['ng_eig_error_pct']) for row in dynamics_rows(data, run))
+    return FlightScore(int(index), float(data.altitude_m), bool(noisy),
+                       tuple(map(float, stats[PRODUCT].average)),
+                       tuple(map(float, stats[PRODUCT].maximum)),
+                       tuple(map(float, one_step[PRODUCT].maximum)),
+                       float(run.info['invalid_fraction']), eig)
+
+
+def _score_job(job) -> FlightScore:
+    return score_flight(*job)
+
+
+def score(config: IdentifierConfig, flights: Sequence[int] = range(len(TUNING_FLIGHTS)),
+          noise: Sequence[bool] = (False, True), duration_s: float = TUNING_DURATION_S,
+          workers: int = 1) -> List[FlightScore]:
+    """Score ``config`` on the chosen tuning flights, in the order (flight, noise)."""
+    jobs = [(config, int(i), bool(n), float(duration_s)) for i in flights for n in noise]
+    if workers > 1 and len(jobs) > 1:
+        with multiprocessing.get_context('spawn').Pool(min(workers, len(jobs))) as pool:
+            return pool.map(_score_job, jobs)
+    return [_score_job(job) for job in jobs]
+
+
+def parse_changes(items: Sequence[str]) -> Dict[str, object]:
+    """Parse ``name=value`` items (values in YAML) into a dict of configuration changes."""
+    changes = {}
+    for item in items:
+        name, sep, text = item.partition('=')
+        if not sep or not name.strip():
+            raise InputError(f'--set needs name=value, got {item!r}')
+        changes[name.strip()] = yaml.safe_load(text)
+    return changes
+
+
+def table(scores: Sequence[FlightScore]) -> str:
+    """Return the scores as a Markdown table, with the worst row per noise setting."""
+    head = ('| flight | altitude m | noise | k+5 average % | k+5 maximum % | one-step max % '
+            '| invalid | NG eigenvalue |error| % (median) |\n|---|---|---|---|---|---|---|---|\n')
+
+    def fmt(values):
+        return ' / '.join(f'{v:.4g}' for v in values)
+
+    def row(label, alt, noisy, avg, mx, one, invalid, eig):
+        eig_text = f'{np.median(np.abs(eig)):.3g}' if len(eig) else '-'
+        return (f'| {label} | {alt} | {"0.2 %" if noisy else "none"} | {fmt(avg)} | {fmt(mx)} '
+                f'| {fmt(one)} | {invalid:.3f} | {eig_text} |\n')
+
+    lines = [row(s.index, f'{s.altitude_m:g}', s.noisy, s.average_pct, s.maximum_pct,
+                 s.one_step_maximum_pct, s.invalid_fraction, s.ng_eig_error_pct)
+             for s in scores]
+    for noisy in (False, True):
+        group = [s for s in scores if s.noisy == noisy]
+        if group:
+            lines.append(row('**worst**', '', noisy,
+                             np.max([s.average_pct for s in group], axis=0),
+                             np.max([s.maximum_pct for s in group], axis=0),
+                             np.max([s.one_step_maximum_pct for s in group], axis=0),
+                             max(s.invalid_fraction for s in group),
+                             [e for s in group for e in s.ng_eig_error_pct]))
+    return head + ''.join(lines)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Score the shipped configuration (with ``--set`` changes) on the tuning flights."""
+    parser = argparse.ArgumentParser(
+        prog='python -m lpv_ident.evaluation.tuning',
+        description='Score a product-mode configuration on the tuning flights (never the '
+                    'Table 1 cases). Columns: ' + ' / '.join(Y_NAMES) + '.')
+    parser.add_argument('--config', default=None,
+                        help='identifier parameters file (default: the built-in defaults, '
+                             'which config/identifier.yaml repeats)')
+    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                        help='change one identifier parameter (YAML value); repeatable')
+    parser.add_argument('--flights', type=int, nargs='+',
+                        default=list(range(len(TUNING_FLIGHTS))), help='flights 0-3 (all)')
+    parser.add_argument('--noise', choices=('both', 'no', 'yes'), default='both')
+    parser.add_argument('--duration-s', type=float, default=TUNING_DURATION_S)
+    parser.add_argument('--workers', type=int, default=2)
+    args = parser.parse_args(argv)
+    try:
+        config = (IdentifierConfig.from_yaml(args.config) if args.config
+                  else IdentifierConfig())
+        config = config.replace(**parse_changes(args.set))
+        noise = {'both': (False, True), 'no': (False,), 'yes': (True,)}[args.noise]
+        scores = score(config, args.flights, noise, args.duration_s, args.workers)
+    except InputError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+    print(table(scores), end='')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

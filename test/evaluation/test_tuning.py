@@ -1,0 +1,60 @@
+"""The tuning flights: apart from the Table 1 cases, reproducible, and a CLI that scores."""
+
+from lpv_ident.engine.scenario import Scenario
+from lpv_ident.evaluation import tuning
+from lpv_ident.evaluation.experiment import case_seed
+from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.utils.validation import InputError
+import numpy as np
+import pytest
+
+TABLE1_ALTITUDES_M = (0.0, 1000.0, 2000.0, 3000.0, 4000.0)
+
+
+def test_tuning_flights_are_not_the_reported_cases():
+    figure3 = Scenario.figure3(0.0)
+    table1_seeds = {case_seed(h, noisy, 0) for h in TABLE1_ALTITUDES_M for noisy in (0, 1)}
+    for profile_seed, altitude_m, noise_seed in tuning.TUNING_FLIGHTS:
+        assert altitude_m not in TABLE1_ALTITUDES_M
+        assert noise_seed not in table1_seeds
+        profile = tuning.tuning_profile(profile_seed, altitude_m)
+        assert profile.speed_mps[:4] != figure3.speed_mps[:4]
+        speeds, times = np.array(profile.speed_mps), np.array(profile.time_s)
+        assert speeds.max() <= tuning.MAX_SPEED_MPS and speeds.min() >= 0.0
+        rates = np.abs(np.diff(speeds)) / np.diff(times)
+        ramps = rates[rates > 0]
+        assert ramps.min() >= tuning.RATE_RANGE_MPS2[0] - 1e-9
+        assert ramps.max() <= tuning.RATE_RANGE_MPS2[1] + 1e-9
+        assert times[-1] >= tuning.TUNING_DURATION_S
+        assert tuning.hold_ends_s(profile, tuning.TUNING_DURATION_S)   # a trim to compare
+
+
+def test_tuning_profiles_reproduce_and_differ_per_seed():
+    one = tuning.tuning_profile(1, 500.0)
+    assert one.time_s == tuning.tuning_profile(1, 500.0).time_s
+    assert one.speed_mps == tuning.tuning_profile(1, 500.0).speed_mps
+    assert one.speed_mps != tuning.tuning_profile(2, 500.0).speed_mps
+
+
+def test_a_tuning_flight_scores_reproducibly_and_sees_the_noise():
+    config = IdentifierConfig()
+    clean = tuning.score_flight(config, 0, False, duration_s=30.0)
+    noisy = tuning.score_flight(config, 0, True, duration_s=30.0)
+    assert tuning.score_flight(config, 0, True, duration_s=30.0) == noisy
+    assert len(clean.average_pct) == 4 and all(np.isfinite(clean.maximum_pct))
+    # noise raises the a-priori k+5 errors of every output
+    assert all(n > c for n, c in zip(noisy.average_pct, clean.average_pct))
+    assert all(a <= m for a, m in zip(noisy.average_pct, noisy.maximum_pct))
+    with pytest.raises(InputError, match='tuning flight 7'):
+        tuning.tuning_flight(7, False)
+
+
+def test_the_cli_scores_a_changed_configuration_and_refuses_unknown_names(capsys):
+    assert tuning.main(['--flights', '1', '--noise', 'no', '--duration-s', '20',
+                        '--workers', '1', '--set', 'prefilter_tau_s=0.1']) == 0
+    out = capsys.readouterr().out
+    assert '| 1 | 1500 | none |' in out and '**worst**' in out
+    assert tuning.main(['--set', 'no_such_setting=1', '--duration-s', '20']) == 2
+    assert 'no_such_setting' in capsys.readouterr().err
+    assert tuning.main(['--set', 'forgetting', '--duration-s', '20']) == 2
+    assert 'name=value' in capsys.readouterr().err
