@@ -42,8 +42,11 @@
     efra_damping: 0.005
     p_trace_max: 1.0e+4
     p_reset: 10.0
-    # First-order prefilter on every signal before training (s; 0 = off).
+    # First-order prefilter on every signal before training (s; 0 = off), at its full time
+    # constant when the measured noise (standard deviation, % of the value, estimated online)
+    # reaches prefilter_noise_pct, shorter below (noise-free: off); 0 = fixed time constant.
     prefilter_tau_s: 0.2
+    prefilter_noise_pct: 0.05
     # 'ls' least squares, or 'iv' instrumental variables (instruments iv_delay samples older,
     # exponential forgetting iv_forgetting): consistent under noise, slower to settle.
     estimator: ls

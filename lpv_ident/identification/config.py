@@ -108,6 +108,7 @@ class IdentifierConfig:
     p_trace_max: float = 1e4
     p_reset: float = 10.0
     prefilter_tau_s: float = 0.2
+    prefilter_noise_pct: float = 0.05
     estimator: str = 'ls'
     iv_delay: int = 10
     iv_forgetting: float = 0.9995
@@ -182,6 +183,7 @@ class IdentifierConfig:
                 ('slope', 0.0, None, False), ('prior_variance', 0.0, None, False),
                 ('efra_gain', 0.0, 1.0, False), ('efra_floor', 0.0, None, True),
                 ('efra_damping', 0.0, None, True), ('prefilter_tau_s', 0.0, None, True),
+                ('prefilter_noise_pct', 0.0, None, True),
                 ('health_tau_s', 0.0, None, False), ('gate_sigma', 0.0, None, True),
                 ('max_spectral_radius', 0.0, None, False),
                 ('gate_floor_pct', 0.0, None, True), ('stuck_noise_pct', 0.0, None, True)):

@@ -38,7 +38,7 @@ import numpy as np
 REJECT_REASONS = ('wrong_size', 'non_finite', 'out_of_range', 'duplicate', 'out_of_order')
 #: Version of the state file (2: checksummed, written atomically, validated on load; 3: the
 #: product mode's state and counters).
-STATE_FORMAT_VERSION = 3
+STATE_FORMAT_VERSION = 4
 #: Largest max|P - P^T| accepted on load, relative to max(1, max|P|) (Eq. 17 keeps P
 #: symmetric to rounding: about 1e-9 relative after 10^4 samples in paper mode).
 P_SYMMETRY_TOLERANCE = 1e-6
@@ -143,7 +143,8 @@ class MLOSELM:
             self._memory = np.zeros(layout['total'][0])
             self._memory_offsets = np.array([layout[name][0] for name in (
                 'zf_prev', 'yf_prev', 'raw_prev', 'zr_prev', 'filt', 'hist', 'err_ewma',
-                'sq_ewma', 'stuck', 'stuck_ref', 'raw_prev2', 'noise_ewma', 'counters')],
+                'sq_ewma', 'stuck', 'stuck_ref', 'raw_prev2', 'noise_ewma', 'noise_level',
+                'counters')],
                 dtype=np.int64)
             start, size = layout['raw_prev']
             self._raw_prev = self._memory[start:start + size]
@@ -253,6 +254,8 @@ class MLOSELM:
             product.S_RADIUS: config.max_spectral_radius,
             product.S_IV_FORGET: config.iv_forgetting,
             product.S_STUCK_NOISE: config.stuck_noise_pct,
+            product.S_PERIOD: period, product.S_TAU: config.prefilter_tau_s,
+            product.S_NOISE_REF: config.prefilter_noise_pct,
         }
         settings = np.zeros(product.S_HEALTH_PCT + len(config.health_error_pct))
         for index, value in values.items():
@@ -537,6 +540,19 @@ class MLOSELM:
                 'trace': float(np.trace(p_mat)),
                 'asymmetry': float(np.max(np.abs(p_mat - p_mat.T))),
                 'positive_definite': bool(eig[0] > 0.0)}
+
+    @property
+    def noise_pct(self) -> Optional[float]:
+        """
+        Product mode: the largest measured noise standard deviation of the states and outputs.
+
+        In percent of the value, estimated from second differences (the adaptive prefilter's
+        input, docs/identifier.md); None in paper mode.
+        """
+        if not self._product:
+            return None
+        start, size = self._layout['noise_level']
+        return float(np.max(self._memory[start:start + size]))
 
     def counters(self) -> dict:
         """Sample, update and rejection counters."""

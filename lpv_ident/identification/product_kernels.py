@@ -51,7 +51,7 @@ METHODS = ('directional', 'exponential', 'efra', 'none')
 (S_ALPHA, S_LIMIT, S_DELTA, S_METHOD, S_FORGET, S_TRACE, S_RESET, S_EFRA_GAIN, S_EFRA_FLOOR,
  S_EFRA_DAMP, S_POLE, S_IV, S_IV_DELAY, S_FROZEN, S_HEALTH_DECAY, S_WARMUP, S_GATE_SIGMA,
  S_GATE_FLOOR, S_STUCK, S_RELEASE, S_BIAS, S_PRIOR, S_RADIUS, S_IV_FORGET, S_STUCK_NOISE,
- S_HEALTH_PCT) = range(26)
+ S_PERIOD, S_TAU, S_NOISE_REF, S_HEALTH_PCT) = range(29)
 #: Health bits of the published model (0 = valid).
 HEALTH_WARMING_UP, HEALTH_ERROR_HIGH, HEALTH_COVARIANCE = 1, 2, 4
 HEALTH_UNSTABLE, HEALTH_SENSOR_FAULT, HEALTH_LOW_EXCITATION = 8, 16, 32
@@ -69,6 +69,15 @@ STUCK_HOLD = 5
 #: A regressor direction counts as excited when phi' P phi has fallen below this fraction of
 #: its prior value prior_variance * |phi|^2.
 EXCITATION_RATIO = 0.5
+#: The noise estimate of the adaptive prefilter: a plain mean of |second difference| over
+#: the first samples, then exponential with this time constant (samples).
+NOISE_SAMPLES = 500.0
+#: With the adaptive prefilter, training waits for this many noise estimates.
+NOISE_MIN_SAMPLES = 25.0
+#: E|n(k) - 2 n(k-1) + n(k-2)| = sqrt(6) sqrt(2/pi) sigma for white Gaussian noise of
+#: standard deviation sigma: the second difference's mean absolute value over this factor
+#: estimates sigma (smooth signals add their curvature, tiny at 50 Hz).
+SECOND_DIFFERENCE_TO_SIGMA = math.sqrt(6.0) * math.sqrt(2.0 / math.pi)
 
 
 def memory_layout(n_x: int, n_u: int, n_y: int, iv_delay: int) -> dict:
@@ -77,7 +86,7 @@ def memory_layout(n_x: int, n_u: int, n_y: int, iv_delay: int) -> dict:
     sizes = (('zf_prev', n_reg), ('yf_prev', n_y), ('raw_prev', n_sig), ('zr_prev', n_reg),
              ('filt', n_sig), ('hist', (iv_delay + 1) * n_reg), ('err_ewma', n_out),
              ('sq_ewma', n_out), ('stuck', n_out), ('stuck_ref', n_out), ('raw_prev2', n_sig),
-             ('noise_ewma', n_out), ('counters', 7))
+             ('noise_ewma', n_out), ('noise_level', n_out), ('counters', 9))
     layout, offset = {}, 0
     for name, size in sizes:
         layout[name] = (offset, size)
@@ -87,8 +96,10 @@ def memory_layout(n_x: int, n_u: int, n_y: int, iv_delay: int) -> dict:
 
 
 # counters: [filter started, previous sample gated, gated run, trained pairs, history count,
-#            history position, samples since the prefilter (re)started]
-C_STARTED, C_PREV_GATED, C_GATED_RUN, C_TRAINED, C_HIST_COUNT, C_HIST_POS, C_FILTERED = range(7)
+#            history position, samples since the prefilter (re)started, noise estimates,
+#            consecutive samples for the noise estimate]
+(C_STARTED, C_PREV_GATED, C_GATED_RUN, C_TRAINED, C_HIST_COUNT, C_HIST_POS, C_FILTERED,
+ C_NOISE_N, C_NOISE_RUN) = range(9)
 #: Training waits this many prefilter time constants after the filter (re)starts: before, the
 #: filtered signals do not obey the plant's equations (the filter's own transient).
 SETTLE_TAUS = 6.0
@@ -330,7 +341,7 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
     o_zf, o_yf, o_raw, o_zr, o_filt, o_hist, o_sq, o_stuck, o_sref = (
         offsets[0], offsets[1], offsets[2], offsets[3], offsets[4], offsets[5], offsets[7],
         offsets[8], offsets[9])
-    o_raw2, o_noise, o_cnt = offsets[10], offsets[11], offsets[12]
+    o_raw2, o_noise, o_level, o_cnt = offsets[10], offsets[11], offsets[12], offsets[13]
     size_out = (HEADER + 3 * n_out + n_x * n_x + n_x * n_u + n_out * n_x + n_out * n_u + n_x
                 + 2 * n_out)
     out = np.zeros(size_out)
@@ -348,6 +359,7 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
         return out
     started = memory[o_cnt + C_STARTED] > 0.5
     pole = settings[S_POLE]
+    adaptive = settings[S_NOISE_REF] > 0.0
     z_raw = np.empty(n_reg)
     for i in range(n_reg):
         z_raw[i] = (raw[i] - center[i]) / half[i]
@@ -452,6 +464,11 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
         # ------------------------------------------------------------ prefilter
         # the filter restarts at the first sample of a stream and after a gap
         restart = not started or not train
+        noise = update_noise_level(raw, memory, o_raw, o_raw2, o_level, o_cnt, n_x, n_reg,
+                                   n_out, restart)
+        out[7] = noise
+        if adaptive:
+            pole = adaptive_pole(noise, settings)
         for i in range(n_sig):
             if not restart and pole > 0.0:
                 memory[o_filt + i] = pole * memory[o_filt + i] + (1.0 - pole) * raw[i]
@@ -459,6 +476,7 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
                 memory[o_filt + i] = raw[i]
         memory[o_cnt + C_FILTERED] = 0.0 if restart else memory[o_cnt + C_FILTERED] + 1.0
         settle = SETTLE_TAUS / -math.log(pole) if pole > 0.0 else 0.0
+        noise_known = not adaptive or memory[o_cnt + C_NOISE_N] >= NOISE_MIN_SAMPLES
         z_f = np.empty(n_reg)
         for i in range(n_reg):
             z_f[i] = (memory[o_filt + i] - center[i]) / half[i]
@@ -471,7 +489,7 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
             weights_prior[:, :] = weights
             out[1] = OUTCOME_INITIALIZED
         elif (train and memory[o_cnt + C_PREV_GATED] < 0.5 and not repeating
-              and memory[o_cnt + C_FILTERED] >= settle):
+              and memory[o_cnt + C_FILTERED] >= settle and noise_known):
             out[1] = _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u,
                             settings, weights, weights_prior, memory, offsets, o_vec, out)
             memory[o_cnt + C_TRAINED] += 1.0
@@ -500,13 +518,50 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
 
 
 @njit(cache=True)
+def update_noise_level(raw, memory, o_raw, o_raw2, o_level, o_cnt, n_x, n_reg, n_out, restart):
+    """
+    Update the running noise estimate of every measured state and output; return the largest.
+
+    Each channel's sigma (percent of its value) from the mean absolute second difference of
+    consecutive samples (a gap restarts the run: differences across it mean nothing).
+    """
+    run = 0.0 if restart else memory[o_cnt + C_NOISE_RUN] + 1.0
+    memory[o_cnt + C_NOISE_RUN] = run
+    if run >= 2.0:
+        count = memory[o_cnt + C_NOISE_N] + 1.0
+        memory[o_cnt + C_NOISE_N] = count
+        weight = max(1.0 / count, 1.0 / NOISE_SAMPLES)
+        for m in range(n_out):
+            signal = m if m < n_x else n_reg + m - n_x
+            value = abs(raw[signal])
+            second = raw[signal] - 2.0 * memory[o_raw + signal] + memory[o_raw2 + signal]
+            sigma = abs(second) / SECOND_DIFFERENCE_TO_SIGMA * 100.0 / value if value else 0.0
+            memory[o_level + m] = (1.0 - weight) * memory[o_level + m] + weight * sigma
+    largest = 0.0
+    for m in range(n_out):
+        largest = max(largest, memory[o_level + m])
+    return largest
+
+
+@njit(cache=True)
+def adaptive_pole(noise_pct, settings):
+    """
+    Return the prefilter pole for the noise: time constant tau * min(1, noise / reference).
+
+    Noise-free data keeps its detail (no filter); noisy data gets the full time constant.
+    """
+    tau = settings[S_TAU] * min(1.0, noise_pct / settings[S_NOISE_REF])
+    return math.exp(-settings[S_PERIOD] / tau) if tau > 0.0 else 0.0
+
+
+@njit(cache=True)
 def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memory, offsets,
                      gated_bits, out):
     """Write alpha, the model about the operating point ``z_op`` and its health into ``out``."""
     n_hidden = w_in.size
     n_out = weights.shape[1] - n_hidden
     alpha_index = int(settings[S_ALPHA])
-    o_err, o_cnt = offsets[6], offsets[12]
+    o_err, o_cnt = offsets[6], offsets[13]
     ofs_model = HEADER + 3 * n_out
     ofs_health = out.size - n_out
     out[3] = z_op[alpha_index]
@@ -555,7 +610,7 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
     n_reg = n_x + n_u
     n_out = weights.shape[1] - n_hidden
     o_zf, o_yf, o_raw, o_zr = offsets[0], offsets[1], offsets[2], offsets[3]
-    o_hist, o_err, o_cnt = offsets[5], offsets[6], offsets[12]
+    o_hist, o_err, o_cnt = offsets[5], offsets[6], offsets[13]
     weights_prior[:, :] = weights
     # Honest a-priori output (Eq. 12 before the update) from the previous RAW sample, against
     # the raw target t = [x(k), y(k-1)] (Eq. 15); training uses the filtered pair below.

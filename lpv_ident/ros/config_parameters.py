@@ -70,7 +70,13 @@ IDENTIFIER_FIELDS = {
     'p_reset': FieldDoc('P is reset to p_reset * I when it stops being positive definite.',
                         above=0.0),
     'prefilter_tau_s': FieldDoc('Product mode: time constant of the first-order prefilter on '
-                                'every signal before training, s (0 = off).', low=0.0),
+                                'every signal before training, s (0 = off); with '
+                                'prefilter_noise_pct the full value at that noise.', low=0.0),
+    'prefilter_noise_pct': FieldDoc('Product mode: measured sensor noise (standard deviation, '
+                                    '% of the value) at and above which the prefilter has '
+                                    'its full time constant; below, the time constant '
+                                    'shrinks with the noise (noise-free data: no filter); '
+                                    '0 = fixed time constant.', low=0.0),
     'estimator': FieldDoc("Product mode: 'ls' (recursive least squares) or 'iv' "
                           '(instrumental variables, regressors iv_delay samples older as '
                           'instruments).', choices=ESTIMATORS),

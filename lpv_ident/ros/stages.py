@@ -248,6 +248,8 @@ class IdentifierStage:
                   'stream_id': guard.stream_id, 'last_k': guard.last_k}
         values.update({f'rejected.{reason}': n for reason, n in sorted(self.rejected.items())})
         values['gated'] = core.n_gated
+        if core.noise_pct is not None:
+            values['noise_pct'] = f'{core.noise_pct:.4g}'
         model = core.model
         if model is not None and model.health is not None:
             values['model.valid'] = model.health.valid

@@ -184,6 +184,64 @@ def test_prefilter_leaves_a_linear_model_unchanged():
     np.testing.assert_allclose(model.offsets[0], truth[4], atol=5e-4)
 
 
+def _smooth_run(n, noise, seed=7):
+    """Slow sinusoids inside the synthetic ranges, times (1 + noise u), u uniform on [-1, 1]."""
+    t = np.arange(n) * 0.02
+    wave = np.sin(2 * np.pi * t / 20.0)
+    rows = np.column_stack([90 + 5 * wave, 100 + 0.5 * wave, 0.1 + 0.02 * wave,
+                            1150 + 100 * wave, 1000 + 80 * wave])
+    rng = np.random.default_rng(seed)
+    rows = rows * (1.0 + noise * rng.uniform(-1.0, 1.0, rows.shape))
+    return rows[:, :2], rows[:, 2:3], rows[:, 3:]
+
+
+@pytest.mark.parametrize('noise', [0.0, 0.0005, 0.002])
+def test_noise_estimate_measures_the_sensor_noise(noise):
+    ident = MLOSELM(product_config())
+    run(ident, *_smooth_run(3000, noise))
+    sigma_pct = noise / np.sqrt(3.0) * 100.0     # uniform on [-noise, noise]
+    if noise:
+        assert ident.noise_pct == pytest.approx(sigma_pct, rel=0.1)
+    else:
+        assert ident.noise_pct < 1e-3   # the sinusoids' own curvature
+    assert MLOSELM(product_config(mode='paper', range_min=RANGES_MIN,
+                                  range_max=RANGES_MAX)).noise_pct is None
+
+
+def test_adaptive_prefilter_time_constant_follows_the_noise():
+    config = product_config(prefilter_tau_s=0.2, prefilter_noise_pct=0.05)
+    settings = MLOSELM._product_settings(config)
+    full = np.exp(-0.02 / 0.2)
+    assert pk.adaptive_pole(0.0, settings) == 0.0
+    assert pk.adaptive_pole(0.05, settings) == pytest.approx(full)
+    assert pk.adaptive_pole(0.5, settings) == pytest.approx(full)
+    assert pk.adaptive_pole(0.025, settings) == pytest.approx(np.exp(-0.02 / 0.1))
+
+
+def test_adaptive_prefilter_filters_noisy_data_and_leaves_clean_data_alone():
+    # Noisy data: the adaptive filter is the fixed one once the estimate is in (same models
+    # after the start); clean data: no filter, the models of prefilter_tau_s = 0.
+    noisy = _smooth_run(1500, 0.002)
+    clean = _smooth_run(1500, 0.0)
+    fixed = MLOSELM(product_config(prefilter_noise_pct=0.0))
+    adaptive = MLOSELM(product_config())
+    run(fixed, *noisy)
+    run(adaptive, *noisy)
+    assert adaptive.noise_pct > 0.05
+    np.testing.assert_allclose(adaptive.model.A, fixed.model.A, atol=0.02)
+    unfiltered = MLOSELM(product_config(prefilter_tau_s=0.0, prefilter_noise_pct=0.0))
+    adaptive = MLOSELM(product_config())
+    a = run(unfiltered, *clean)
+    b = run(adaptive, *clean)
+    # training starts after 25 noise estimates instead of at once; afterwards the filter's
+    # pole is below 1e-10, so the filtered signals equal the raw ones
+    assert not any(r.trained for r in b[:26]) and b[40].trained
+    late = [abs(r.error_pct).max() for r in a[1000:]], [abs(r.error_pct).max() for r in b[1000:]]
+    assert np.mean(late[1]) <= 1.5 * np.mean(late[0])
+    fixed = run(MLOSELM(product_config(prefilter_noise_pct=0.0)), *clean)
+    assert np.mean(late[1]) < np.mean([abs(r.error_pct).max() for r in fixed[1000:]])
+
+
 def test_instrumental_variables_are_consistent_where_least_squares_is_biased():
     # y = 0.8 x + e with x measured with noise as large as its signal: least squares is
     # attenuated by var(x)/(var(x) + var(noise)); delayed regressors as instruments are not.
