@@ -16,12 +16,17 @@ Variants run in interleaved chunks and each figure is its fastest chunk scaled t
 """
 
 import math
+from pathlib import Path
+import sys
 import time
 
-from lpv_ident.engine import units as u
-from lpv_ident.engine.t700 import T700Engine, T700Params
-from lpv_ident.engine.trim import trim_engine
-from scipy.optimize import brentq
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))   # runs from a checkout, installed or not
+
+from lpv_ident.engine import units as u  # noqa: E402
+from lpv_ident.engine.t700 import T700Engine, T700Params  # noqa: E402
+from lpv_ident.engine.trim import trim_engine  # noqa: E402
+from scipy.optimize import brentq  # noqa: E402
 
 SL = (288.15, 101.325, 101.325)
 N_STEPS = 9000

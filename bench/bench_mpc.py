@@ -22,13 +22,19 @@ Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration
 """
 
 import argparse
+from pathlib import Path
+import sys
 import time
 
-from lpv_ident.identification.config import PRODUCT_RANGES
-from lpv_ident.identification.mlos_elm import MLOSELM
-from lpv_ident.mpc.closed_loop import identification_flight, identifier_config, run_loop
-from lpv_ident.mpc.ltv_mpc import MPCConfig
-import numpy as np
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))   # runs from a checkout, installed or not
+
+from lpv_ident.identification.config import PRODUCT_RANGES  # noqa: E402
+from lpv_ident.identification.mlos_elm import MLOSELM  # noqa: E402
+from lpv_ident.mpc.closed_loop import (identification_flight, identifier_config,  # noqa: E402
+                                       run_loop)
+from lpv_ident.mpc.ltv_mpc import MPCConfig  # noqa: E402
+import numpy as np  # noqa: E402
 
 TARGET_RATIO = 0.5
 TARGET_P99_MS = 5.0

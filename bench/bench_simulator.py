@@ -13,9 +13,14 @@ Run: ``.venv/bin/python bench/bench_simulator.py``.
 """
 
 import os
+from pathlib import Path
+import sys
 import time
 
-from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))   # runs from a checkout, installed or not
+
+from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig  # noqa: E402
 
 REPEATS = 5
 TARGET_X = 500.0
