@@ -39,6 +39,8 @@ HOLD_RANGE_S = (5.0, 20.0)
 MIN_SPEED_CHANGE_MPS = 5.0
 #: A hold at least this long ends in a trim where the identified dynamics are compared.
 DYNAMICS_HOLD_S = 10.0
+#: Further noise realizations of a flight use its noise seed plus this step per realization.
+REALIZATION_SEED_STEP = 10000
 
 
 def tuning_profile(seed: int, altitude_m: float,
@@ -79,6 +81,7 @@ class FlightScore:
     index: int
     altitude_m: float
     noisy: bool
+    realization: int
     average_pct: Tuple[float, ...]
     maximum_pct: Tuple[float, ...]
     one_step_maximum_pct: Tuple[float, ...]
@@ -87,26 +90,30 @@ class FlightScore:
 
 
 def tuning_flight(index: int, noisy: bool, duration_s: float = TUNING_DURATION_S,
-                  noise_pct: float = 0.2) -> Tuple[ScenarioData, Scenario]:
-    """Fly tuning flight ``index`` (0-3) with or without noise."""
+                  noise_pct: float = 0.2, realization: int = 0) -> Tuple[ScenarioData, Scenario]:
+    """Fly tuning flight ``index`` (0-3) with or without noise (realization 0, 1, ...)."""
     if not 0 <= int(index) < len(TUNING_FLIGHTS):
         raise InputError(f'tuning flight {index} does not exist (0-{len(TUNING_FLIGHTS) - 1})')
+    if int(realization) < 0:
+        raise InputError(f'realization must be >= 0, got {realization}')
     profile_seed, altitude_m, noise_seed = TUNING_FLIGHTS[int(index)]
     profile = tuning_profile(profile_seed, altitude_m, duration_s)
-    data = simulate_scenario(profile, altitude_m, noisy, noise_pct, noise_seed, duration_s)
+    seed = noise_seed + REALIZATION_SEED_STEP * int(realization)
+    data = simulate_scenario(profile, altitude_m, noisy, noise_pct, seed, duration_s)
     return data, profile
 
 
 def score_flight(config: IdentifierConfig, index: int, noisy: bool,
-                 duration_s: float = TUNING_DURATION_S, horizon: int = 5) -> FlightScore:
+                 duration_s: float = TUNING_DURATION_S, horizon: int = 5,
+                 realization: int = 0) -> FlightScore:
     """Run ``config`` online over one tuning flight and score it (a-priori errors only)."""
-    data, profile = tuning_flight(index, noisy, duration_s)
+    data, profile = tuning_flight(index, noisy, duration_s, realization=realization)
     keep = [int(np.argmin(np.abs(data.t_s - t))) for t in hold_ends_s(profile, data.t_s[-1])]
     config = config.replace(sample_period_s=float(np.median(np.diff(data.t_s))))
     run = run_mlos_elm(data, config, horizon, PRODUCT, keep)
     stats, one_step, _, _, _ = summarize_all(data, {PRODUCT: run})
     eig = tuple(float(row['ng_eig_error_pct']) for row in dynamics_rows(data, run))
-    return FlightScore(int(index), float(data.altitude_m), bool(noisy),
+    return FlightScore(int(index), float(data.altitude_m), bool(noisy), int(realization),
                        tuple(map(float, stats[PRODUCT].average)),
                        tuple(map(float, stats[PRODUCT].maximum)),
                        tuple(map(float, one_step[PRODUCT].maximum)),
@@ -114,14 +121,16 @@ def score_flight(config: IdentifierConfig, index: int, noisy: bool,
 
 
 def _score_job(job) -> FlightScore:
-    return score_flight(*job)
+    config, index, noisy, duration_s, realization = job
+    return score_flight(config, index, noisy, duration_s, realization=realization)
 
 
 def score(config: IdentifierConfig, flights: Sequence[int] = range(len(TUNING_FLIGHTS)),
           noise: Sequence[bool] = (False, True), duration_s: float = TUNING_DURATION_S,
-          workers: int = 1) -> List[FlightScore]:
-    """Score ``config`` on the chosen tuning flights, in the order (flight, noise)."""
-    jobs = [(config, int(i), bool(n), float(duration_s)) for i in flights for n in noise]
+          workers: int = 1, realizations: int = 1) -> List[FlightScore]:
+    """Score ``config`` on the tuning flights, in the order (flight, noise, realization)."""
+    jobs = [(config, int(i), bool(n), float(duration_s), r) for i in flights for n in noise
+            for r in (range(int(realizations)) if n else (0,))]
     if workers > 1 and len(jobs) > 1:
         with multiprocessing.get_context('spawn').Pool(min(workers, len(jobs))) as pool:
             return pool.map(_score_job, jobs)
@@ -152,7 +161,8 @@ def table(scores: Sequence[FlightScore]) -> str:
         return (f'| {label} | {alt} | {"0.2 %" if noisy else "none"} | {fmt(avg)} | {fmt(mx)} '
                 f'| {fmt(one)} | {invalid:.3f} | {eig_text} |\n')
 
-    lines = [row(s.index, f'{s.altitude_m:g}', s.noisy, s.average_pct, s.maximum_pct,
+    lines = [row(f'{s.index}' + (f'.{s.realization}' if s.realization else ''),
+                 f'{s.altitude_m:g}', s.noisy, s.average_pct, s.maximum_pct,
                  s.one_step_maximum_pct, s.invalid_fraction, s.ng_eig_error_pct)
              for s in scores]
     for noisy in (False, True):
@@ -181,6 +191,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--flights', type=int, nargs='+',
                         default=list(range(len(TUNING_FLIGHTS))), help='flights 0-3 (all)')
     parser.add_argument('--noise', choices=('both', 'no', 'yes'), default='both')
+    parser.add_argument('--realizations', type=int, default=1,
+                        help='noise realizations per noisy flight (1: the noise seeds '
+                             '1001-1004; more add seeds 10000 apart)')
     parser.add_argument('--duration-s', type=float, default=TUNING_DURATION_S)
     parser.add_argument('--workers', type=int, default=2)
     args = parser.parse_args(argv)
@@ -189,7 +202,10 @@ def main(argv: Optional[List[str]] = None) -> int:
                   else IdentifierConfig())
         config = config.replace(**parse_changes(args.set))
         noise = {'both': (False, True), 'no': (False,), 'yes': (True,)}[args.noise]
-        scores = score(config, args.flights, noise, args.duration_s, args.workers)
+        if args.realizations < 1:
+            raise InputError(f'--realizations must be >= 1, got {args.realizations}')
+        scores = score(config, args.flights, noise, args.duration_s, args.workers,
+                       args.realizations)
     except InputError as error:
         print(f'error: {error}', file=sys.stderr)
         return 2

@@ -47,6 +47,21 @@ def test_a_tuning_flight_scores_reproducibly_and_sees_the_noise():
     assert all(a <= m for a, m in zip(noisy.average_pct, noisy.maximum_pct))
     with pytest.raises(InputError, match='tuning flight 7'):
         tuning.tuning_flight(7, False)
+    with pytest.raises(InputError, match='realization'):
+        tuning.tuning_flight(0, True, realization=-1)
+
+
+def test_further_realizations_are_other_noise_on_the_same_flight():
+    first, _ = tuning.tuning_flight(0, True, duration_s=10.0)
+    second, _ = tuning.tuning_flight(0, True, duration_s=10.0, realization=1)
+    np.testing.assert_array_equal(first.t_s, second.t_s)
+    assert not np.array_equal(first.x_meas, second.x_meas)
+    # the same engine under both: the noise-free signals agree closely (the governor sees
+    # noise-free signals; only the measurements differ)
+    np.testing.assert_allclose(first.x_true, second.x_true, rtol=1e-9)
+    scores = tuning.score(IdentifierConfig(), flights=[0], noise=(False, True), duration_s=10.0,
+                          realizations=2)
+    assert [(s.noisy, s.realization) for s in scores] == [(False, 0), (True, 0), (True, 1)]
 
 
 def test_the_cli_scores_a_changed_configuration_and_refuses_unknown_names(capsys):
