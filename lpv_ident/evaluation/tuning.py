@@ -144,7 +144,10 @@ def parse_changes(items: Sequence[str]) -> Dict[str, object]:
         name, sep, text = item.partition('=')
         if not sep or not name.strip():
             raise InputError(f'--set needs name=value, got {item!r}')
-        changes[name.strip()] = yaml.safe_load(text)
+        try:
+            changes[name.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            raise InputError(f'--set {name.strip()}: the value is not YAML: {error}') from None
     return changes
 
 
@@ -206,7 +209,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             raise InputError(f'--realizations must be >= 1, got {args.realizations}')
         scores = score(config, args.flights, noise, args.duration_s, args.workers,
                        args.realizations)
-    except InputError as error:
+    except (InputError, TypeError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
     print(table(scores), end='')

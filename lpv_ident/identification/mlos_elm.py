@@ -37,7 +37,7 @@ import numpy as np
 
 REJECT_REASONS = ('wrong_size', 'non_finite', 'out_of_range', 'duplicate', 'out_of_order')
 #: Version of the state file (2: checksummed, written atomically, validated on load; 3: the
-#: product mode's state and counters).
+#: product mode's state and counters; 4: the noise estimate of the adaptive prefilter).
 STATE_FORMAT_VERSION = 4
 #: Largest max|P - P^T| accepted on load, relative to max(1, max|P|) (Eq. 17 keeps P
 #: symmetric to rounding: about 1e-9 relative after 10^4 samples in paper mode).

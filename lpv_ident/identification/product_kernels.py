@@ -32,7 +32,7 @@ field data needs (docs/identifier.md has the reasons and the measurements):
 Layouts (one float64 vector each): ``consts`` = [W, b, group, center, half_span];
 ``settings`` indexed by the ``S_*`` constants; ``weights`` = [beta | P]; ``memory`` indexed
 by :func:`memory_layout`; the output of :func:`product_step` has ``HEADER`` entries
-[status, outcome, p_was_reset, alpha_norm, gated bits, health bits, excitation, spare], then
+[status, outcome, p_was_reset, alpha_norm, gated bits, health bits, excitation, noise %], then
 y_prior, target, error_pct (n_out each), A, B, C, D (row-major), f (n_x), g (n_out) and the
 running a-priori error (n_out, percent).
 """
@@ -444,6 +444,8 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
         # Keep the sample out of the filter and of training (the next pair is skipped too), but
         # keep the raw memory current: good channels as measured, gated states as predicted.
         memory[o_cnt + C_PREV_GATED] = 1.0
+        # the noise estimate takes no second difference that spans the gated value
+        memory[o_cnt + C_NOISE_RUN] = -1.0
         out[1] = OUTCOME_GATED
         for i in range(n_reg):
             if i < n_x and (gated_bits >> i) & 1:

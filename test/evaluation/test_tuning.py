@@ -73,3 +73,6 @@ def test_the_cli_scores_a_changed_configuration_and_refuses_unknown_names(capsys
     assert 'no_such_setting' in capsys.readouterr().err
     assert tuning.main(['--set', 'forgetting', '--duration-s', '20']) == 2
     assert 'name=value' in capsys.readouterr().err
+    for bad in ('health_error_pct=[1,', 'hidden_per_group=3'):
+        assert tuning.main(['--set', bad, '--duration-s', '20']) == 2, bad
+        assert capsys.readouterr().err.startswith('error: ')

@@ -208,6 +208,17 @@ def test_noise_estimate_measures_the_sensor_noise(noise):
                                   range_max=RANGES_MAX)).noise_pct is None
 
 
+def test_a_gated_spike_does_not_count_as_noise():
+    # 10 % on P3 for one sample of noise-free data: gated, and kept out of the estimate
+    x, u, y = _smooth_run(2000, 0.0)
+    y = y.copy()
+    y[1500, 0] *= 1.1
+    ident = MLOSELM(product_config())
+    results = run(ident, x, u, y)
+    assert 'p3_kpa' in results[1500].gated
+    assert ident.noise_pct < 1e-3
+
+
 def test_adaptive_prefilter_time_constant_follows_the_noise():
     config = product_config(prefilter_tau_s=0.2, prefilter_noise_pct=0.05)
     settings = MLOSELM._product_settings(config)

@@ -5,6 +5,8 @@ Each test runs on its own ROS_DOMAIN_ID over loopback and waits on matched endpo
 message counts, never on sleeps.
 """
 
+from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import model_codec
 from lpv_ident.ros.node_main import EXECUTOR_ENV
 from lpv_ident.ros.qos import MODEL_PUB_QOS, MODEL_SUB_QOS
@@ -99,6 +101,11 @@ def test_malformed_samples_are_rejected_counted_and_leave_the_state_alone(suite)
     assert diag['model.valid'] == str(latest.health.valid)
     assert diag['model.reasons'] == ','.join(latest.health.reasons)
     assert diag['gated'] == '0'
+    # the measured noise, as the core estimates it from the accepted samples
+    core = MLOSELM(IdentifierConfig())
+    for k, row in enumerate(rows):
+        core.step(k, row[:2], row[2:3], row[3:], t_s=k * 0.02)
+    assert diag['noise_pct'] == f'{core.noise_pct:.4g}'
 
 
 def test_identifier_restart_from_saved_state_continues_the_model_sequence(suite, tmp_path):
