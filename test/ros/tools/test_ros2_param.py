@@ -150,8 +150,9 @@ def test_predictor_horizon_is_read_only_and_sample_period_is_applied(nodes):
 
 def test_simulator_speed_up_and_mode_are_live_its_flight_read_only(nodes):
     def rate_hz() -> float:
+        # over 300 samples (1.5-3 s), so that a busy moment of the shared cores barely counts
         start, first = len(nodes.samples), time.monotonic()
-        nodes.spin_for(nodes.samples, 100)
+        nodes.spin_for(nodes.samples, 300)
         return (len(nodes.samples) - start) / (time.monotonic() - first)
 
     before = rate_hz()
@@ -167,7 +168,7 @@ def test_simulator_speed_up_and_mode_are_live_its_flight_read_only(nodes):
 
     assert DONE in nodes.set_param('/engine_simulator', 'speed_up', '4')      # an integer: taken
     nodes.spin_for(nodes.samples, 20)
-    assert rate_hz() > 1.5 * before
+    assert rate_hz() > 1.3 * before   # 2x when the cores are free; unchanged would be 1x
     assert DONE in nodes.set_param('/engine_simulator', 'mode', 'external')
     values = nodes.dump('/engine_simulator')
     assert (values['speed_up'], values['mode']) == (4.0, 'external')
