@@ -65,7 +65,13 @@ def test_ctrl_c_stops_the_launched_suite_cleanly(ros, tmp_path, moment):
         forecasts = probe.collect(JointTrajectory, 'forecast', STREAM_SUB_QOS)
         job = ros.start(*LAUNCH, 'speed_up:=2.0', f'bag:={tmp_path / "bag"}', tty=True)
         if moment == 'starting':
-            time.sleep(1.5)                      # the nodes are importing and compiling
+            # every node process is up and still importing and compiling (the first launch
+            # on a cold CI machine takes longer than a fixed delay to start them)
+            deadline = time.monotonic() + 60
+            while job.output.count('process started with pid') < len(PROCESSES):
+                assert time.monotonic() < deadline and job.alive(), job.output
+                time.sleep(0.05)
+            time.sleep(0.5)
         else:
             probe.spin_until(lambda: len(forecasts) >= 100, timeout=90, what='100 forecasts')
         job.send(signal.SIGINT)                  # Ctrl-C in the launching terminal
