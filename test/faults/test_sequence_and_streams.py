@@ -96,6 +96,9 @@ def test_two_interleaved_sources_cannot_take_the_lock_from_each_other(tmp_path):
         # arrive in either order), then the intruder interleaves every sample
         s.publish(sample_message(k, rows[k], stream_id=7) for k in range(5))
         s.probe.spin_until(lambda: len(s.models) == 5, what='stream 7 locked')
+        # ... at the predictor too: it forecasts from its own copy of the samples, which a
+        # starved process may read later (and across two writers in either order)
+        s.probe.spin_until(lambda: len(s.forecasts) == 5, what='stream 7 locked (predictor)')
         for k in range(5, 120):
             s.sample_pub.publish(sample_message(k, rows[k], stream_id=7))
             s.probe.executor.spin_once(timeout_sec=0.002)
