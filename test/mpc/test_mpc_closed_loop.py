@@ -240,7 +240,9 @@ def test_suite_closed_loop_then_model_stream_stops(tmp_path, scenario):
         probe.wait_publishers('model')
         nodes.append(NodeProcess('engine_simulator_node', domain, [
             '-p', f'scenario:={scenario}', '-p', 'mode:=external', '-p', 'speed_up:=1.0',
-            '-p', 'wait_for_subscribers:=3', '-p', 'fuel_command_timeout_s:=0.3',
+            # 1 s of silence before the governor takes over: a stall of the shared CI cores
+            # longer than 0.3 s (it failed once in CI) must not count as a silent controller
+            '-p', 'wait_for_subscribers:=3', '-p', 'fuel_command_timeout_s:=1.0',
             '-p', 'diagnostics_period_s:=0.2', '-p', 'publish_signals:=false']))
 
         def np_of(msg):
