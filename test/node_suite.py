@@ -10,6 +10,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.identification.prediction import predict, relative_error_pct
+from lpv_ident.identification.state_observer import StateObserver
 from lpv_ident.ros.node_main import EXECUTOR_ENV
 from lpv_ident.ros.qos import MODEL_SUB_QOS, SAMPLE_PUB_QOS, STREAM_QOS
 from lpv_ident.ros.sample_codec import encode_sample
@@ -31,8 +32,13 @@ def sample_message(k, row, stream_id=None, stamp_ns=None):
     return msg
 
 
-def offline_run(rows, k0=0):
-    """Run the core on rows: models per k, and the k+p forecast errors per origin k."""
+def offline_run(rows, k0=0, start_state='filtered'):
+    """
+    Run the core on rows: models per k, and the k+p forecast errors per origin k.
+
+    Forecasts start where the predictor's ``start_state`` says: the state observer run over
+    the models in order (the default), or the measured state.
+    """
     ident = MLOSELM(IdentifierConfig())
     models = {}
     for i, row in enumerate(rows):
@@ -41,10 +47,16 @@ def offline_run(rows, k0=0):
         if result.model is not None:
             models[k] = result.model
     errors = {}
-    for k, model in models.items():
+    observer, last = StateObserver(2, 1, 2), None
+    for k, model in sorted(models.items()):
         i = k - k0
+        x0, offset = rows[i, :2], None
+        if start_state == 'filtered':
+            x0 = observer.update(model.to_physical(), x0, rows[i, 2:3], rows[i, 3:],
+                                 restart=last != k - 1)
+            offset, last = observer.disturbance, k
         if i + HORIZON < len(rows):
-            fc = predict(model, rows[i, :2], HORIZON, u0=rows[i, 2:3])
+            fc = predict(model, x0, HORIZON, u0=rows[i, 2:3], output_offset=offset)
             actual = np.r_[rows[i + HORIZON, :2], rows[i + HORIZON, 3:]]
             errors[k] = relative_error_pct(fc.y[HORIZON], actual)
     return models, errors
@@ -54,7 +66,7 @@ class Suite:
     """Identifier + predictor processes and a probe that publishes samples and collects."""
 
     def __init__(self, tmp_path, identifier_args=(), start_predictor=True, namespace='',
-                 executor=None):
+                 executor=None, predictor_args=()):
         self.domain = private_domain_id()
         self.env = {EXECUTOR_ENV: executor} if executor else {}
         self.tmp_path = tmp_path
@@ -68,7 +80,8 @@ class Suite:
         self.errors = self.probe.collect(JointState, 'forecast_error', STREAM_QOS)
         self.diagnostics = self.probe.collect(DiagnosticArray, 'diagnostics', 10)
         self.identifier = self.start('identifier_node', list(identifier_args) + self.remap)
-        self.predictor = self.start('predictor_node', self.remap) if start_predictor else None
+        self.predictor = (self.start('predictor_node', list(predictor_args) + self.remap)
+                          if start_predictor else None)
 
     def start(self, module, ros_args=()):
         process = NodeProcess(module, self.domain, ros_args, env=self.env)

@@ -4,7 +4,8 @@ The paper's Section 5 evaluation on our engine simulator, for MLOS-ELM and the b
 One *case* is the Figure 3 forward-speed scenario at one altitude, with or without measurement
 noise. Every method sees the measured (possibly noisy) samples one by one, online; at every
 sample k its current model makes an a-priori k+p forecast (Eq. 19-20) from the measured state
-x(k) with the simulator's actual inputs u(k..k+p) (the paper's "input series of the CLM"). The
+x(k) (product mode: from the predictor's filtered state, the default ``start_state``) with
+the simulator's actual inputs u(k..k+p) (the paper's "input series of the CLM"). The
 forecast of y(k+p) is compared with the simulator's NOISE-FREE y(k+p). Statistics are taken over
 the samples k+p that every method could forecast (so all methods share one sample set).
 
@@ -39,6 +40,7 @@ from lpv_ident.identification.config import IdentifierConfig, PAPER_RANGES
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.prediction import predict
+from lpv_ident.identification.state_observer import StateObserver
 from lpv_ident.utils.validation import as_array, as_scalar, InputError
 import numpy as np
 from tqdm import tqdm
@@ -52,6 +54,8 @@ PARAMETER_NAMES = ('a11', 'a12', 'a21', 'a22', 'b1', 'b2',
                    'c31', 'c32', 'c41', 'c42', 'd3', 'd4')
 PAPER = 'MLOS-ELM paper'
 PRODUCT = 'MLOS-ELM product'
+#: Names of the forecasts of MethodRun.variants.
+MEASURED_START, FILTERED_START = 'measured start', 'filtered start'
 #: Times (s) of the Figure 3 flight at which the identified dynamics are compared with the
 #: simulator's linearization: the 30 m/s hold (50-110 s), once the vehicle has settled.
 DYNAMICS_TIMES_S = (70.0, 90.0, 110.0)
@@ -110,6 +114,8 @@ class MethodRun:
     ``forecast[i]`` is the prediction of y(i) = [ng, np, P3, T44] made at i - p;
     ``one_step[i]`` the a-priori one-step estimate of y(i); ``parameters[i]`` the normalised
     LPV entries of :data:`PARAMETER_NAMES` of the model of sample i (MLOS-ELM only).
+    ``variants`` holds forecasts of the same models from the other start state ('measured
+    start' or 'filtered start'), for comparison only.
     """
 
     name: str
@@ -118,6 +124,7 @@ class MethodRun:
     parameters: Optional[np.ndarray] = None
     info: Dict[str, float] = field(default_factory=dict)
     models: Dict[int, object] = field(default_factory=dict)   # sample index -> LPVModel
+    variants: Dict[str, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass
@@ -140,6 +147,8 @@ class CaseResult:
     measured_stats: Dict[str, ErrorStats] = field(default_factory=dict)
     dynamics: List[dict] = field(default_factory=list)
     floor: Optional[ErrorStats] = None   # a perfect model from the noisy start (noisy cases)
+    #: '<method>, <start state>' -> statistics of MethodRun.variants on the Table 1 samples.
+    variant_stats: Dict[str, ErrorStats] = field(default_factory=dict)
 
 
 def _empty(n: int, width: int = 4) -> np.ndarray:
@@ -154,11 +163,14 @@ def lpv_parameters(model) -> np.ndarray:
 
 
 def run_mlos_elm(data: ScenarioData, config: IdentifierConfig, horizon: int,
-                 name: str = PAPER, keep=()) -> MethodRun:
+                 name: str = PAPER, keep=(), observer: Optional[StateObserver] = None
+                 ) -> MethodRun:
     """
     Run MLOS-ELM online over the measured samples; forecast k+p at every sample.
 
-    The models of the sample indices in ``keep`` are kept in ``run.models``.
+    The models of the sample indices in ``keep`` are kept in ``run.models``. Forecasts start
+    from the measured state x(k) (Eq. 20), or from ``observer``'s filtered state, with its
+    output disturbance, when given (the predictor's ``start_state: filtered``).
     """
     n = data.n
     run = MethodRun(name, _empty(n), _empty(n), np.full((n, len(PARAMETER_NAMES)), np.nan))
@@ -166,6 +178,9 @@ def run_mlos_elm(data: ScenarioData, config: IdentifierConfig, horizon: int,
     nx = len(STATE_NAMES)
     rejected = invalid = 0
     keep = {int(k) for k in keep}
+    last = None
+    if observer is not None:
+        run.variants[MEASURED_START] = _empty(n)
     for k in range(n):
         result = elm.step(k, data.x_meas[k], data.u_meas[k], data.y_meas[k],
                           t_s=float(data.t_s[k]))
@@ -183,10 +198,19 @@ def run_mlos_elm(data: ScenarioData, config: IdentifierConfig, horizon: int,
         invalid += not model.valid
         if k in keep:
             run.models[k] = model
+        x0, offset = data.x_meas[k], None
+        if observer is not None:
+            x0 = observer.update(model.to_physical(), x0, data.u_meas[k], data.y_meas[k],
+                                 restart=last != k - 1)
+            offset = observer.disturbance
+            last = k
         if k + horizon < n:
-            forecast = predict(model, data.x_meas[k], horizon,
-                               u_future=data.u_true[k:k + horizon + 1])
-            run.forecast[k + horizon] = forecast.y[-1]
+            u_future = data.u_true[k:k + horizon + 1]
+            run.forecast[k + horizon] = predict(model, x0, horizon, u_future=u_future,
+                                                output_offset=offset).y[-1]
+            if observer is not None:
+                run.variants[MEASURED_START][k + horizon] = predict(
+                    model, data.x_meas[k], horizon, u_future=u_future).y[-1]
     run.info = {'n_updates': float(elm.n_updates), 'n_rejected': float(rejected),
                 'update_fraction': elm.n_updates / max(elm.n_trained, 1),
                 'n_gated': float(elm.n_gated), 'invalid_fraction': invalid / n}
@@ -194,10 +218,18 @@ def run_mlos_elm(data: ScenarioData, config: IdentifierConfig, horizon: int,
 
 
 def run_rls(data: ScenarioData, config: RLSConfig, horizon: int,
-            identifier: IdentifierConfig) -> MethodRun:
-    """Run the RLS baseline online (same data, timing and scaling as MLOS-ELM)."""
+            identifier: IdentifierConfig, observer: Optional[StateObserver] = None
+            ) -> MethodRun:
+    """
+    Run the RLS baseline online (same data, timing and scaling as MLOS-ELM).
+
+    Its forecasts start from the measured state; with ``observer`` the same models' forecasts
+    from the filtered state are kept too (``variants['filtered start']``).
+    """
     n = data.n
     run = MethodRun('RLS', _empty(n), _empty(n))
+    if observer is not None:
+        run.variants[FILTERED_START] = _empty(n)
     norm = identifier.normalizer()
     nx, nu = len(STATE_NAMES), len(INPUT_NAMES)
     center, scale = norm.center, norm.half_span
@@ -210,7 +242,15 @@ def run_rls(data: ScenarioData, config: RLSConfig, horizon: int,
         if result.y_prior is not None:
             run.one_step[k, :nx] = result.y_prior[:nx]
             run.one_step[k - 1, nx:] = result.y_prior[nx:]
-        if rls.fitted and k + horizon < n:
+        if not rls.fitted:
+            continue
+        if observer is not None:
+            x0 = observer.update(rls.model, data.x_meas[k], data.u_meas[k], data.y_meas[k])
+            if k + horizon < n:
+                row = rls.predict(x0, data.u_true[k:k + horizon + 1], horizon).y[-1]
+                row[nx:] += observer.disturbance
+                run.variants[FILTERED_START][k + horizon] = row
+        if k + horizon < n:
             forecast = rls.predict(data.x_meas[k], data.u_true[k:k + horizon + 1], horizon)
             run.forecast[k + horizon] = forecast.y[-1]
     run.info = {'n_updates': float(rls.n_updates)}
@@ -472,6 +512,11 @@ def identifier_config(data: ScenarioData, settings: EvaluationSettings) -> Ident
     return base.replace(range_min=list(low), range_max=list(high))
 
 
+def product_observer() -> StateObserver:
+    """Return the predictor's default start-state filter (config/predictor.yaml)."""
+    return StateObserver(len(STATE_NAMES), len(INPUT_NAMES), len(OUTPUT_NAMES))
+
+
 def product_config(data: ScenarioData) -> IdentifierConfig:
     """Return the product-mode configuration users run: the shipped defaults."""
     return IdentifierConfig(sample_period_s=float(np.median(np.diff(data.t_s))))
@@ -495,10 +540,15 @@ def evaluate_case(altitude_m: float, noisy: bool, settings: EvaluationSettings,
             if t <= data.t_s[-1]]
     runs = {PAPER: run_mlos_elm(data, config, horizon, PAPER, keep)}
     if settings.product:
-        runs[PRODUCT] = run_mlos_elm(data, product_config(data), horizon, PRODUCT, keep)
+        runs[PRODUCT] = run_mlos_elm(data, product_config(data), horizon, PRODUCT, keep,
+                                     product_observer())
     runs['EME'] = run_eme(data, eme, horizon)
-    runs['RLS'] = run_rls(data, RLSConfig(forgetting=settings.rls_forgetting), horizon, config)
+    runs['RLS'] = run_rls(data, RLSConfig(forgetting=settings.rls_forgetting), horizon, config,
+                          product_observer())
     stats, one_step, mask, one_mask, measured = summarize_all(data, runs, settings.warmup_s)
+    variant_stats = {f'{name}, {variant}': error_stats(rows[mask], data.y_full_true[mask],
+                                                       Y_NAMES, data.t_s[mask])
+                     for name, run in runs.items() for variant, rows in run.variants.items()}
     dynamics = [row for name in (PAPER, PRODUCT) if name in runs
                 for row in dynamics_rows(data, runs[name], settings.heat_sink)]
     floor = None
@@ -510,7 +560,7 @@ def evaluate_case(altitude_m: float, noisy: bool, settings: EvaluationSettings,
     return CaseResult(float(altitude_m), bool(noisy), horizon, settings.warmup_s, data.t_s,
                       data.y_full_true, runs,
                       stats, one_step, mask, one_mask, time.perf_counter() - start, data.events,
-                      measured, dynamics, floor)
+                      measured, dynamics, floor, variant_stats)
 
 
 def _floor_stats(errors_pct: np.ndarray) -> ErrorStats:

@@ -370,7 +370,7 @@ def targets_markdown(results: Sequence[CaseResult], extras: Optional[dict] = Non
 def floor_table(results: Sequence[CaseResult]) -> str:
     """Markdown table of the noise floor beside the product mode's noisy figures."""
     lines = ['| Altitude | floor average ng / np / P3 / T44 (%) | floor maximum | product average '
-             '| product maximum |', '|---|---|---|---|---|']
+             '(filtered start) | product maximum |', '|---|---|---|---|---|']
     for result in _cases_sorted(results):
         if result.floor is None or PRODUCT not in result.stats:
             continue
@@ -378,6 +378,19 @@ def floor_table(results: Sequence[CaseResult]) -> str:
         cells = [' / '.join(f'{v:.4f}' for v in values) for values in (
             result.floor.average, result.floor.maximum, ours.average, ours.maximum)]
         lines.append(f'| {result.altitude_m:g} m | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def start_state_table(results: Sequence[CaseResult]) -> str:
+    """Markdown table: the same models' k+p errors from the other start state."""
+    header = ['Altitude', 'Noise', 'Models, start'] + [f'{LABELS[n]} avg' for n in Y_NAMES] + \
+        [f'{LABELS[n]} max' for n in Y_NAMES]
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    for result in _cases_sorted(results):
+        for label, stats in result.variant_stats.items():
+            cells = [f'{result.altitude_m:g} m', 'yes' if result.noisy else 'no', label]
+            cells += [f'{v:.4f}' for v in stats.average] + [f'{v:.3f}' for v in stats.maximum]
+            lines.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines) + '\n'
 
 
@@ -606,6 +619,10 @@ def write_report(results: Sequence[CaseResult], out_dir: Path,
             measured_table(results),
             '## Noise floor: a perfect model forecasting from the noisy measured state', '',
             floor_table(results),
+            '## Start state: the same models from the other start', '',
+            "Product mode forecasts from the filtered state (the predictor's default "
+            '`start_state`), RLS from the measured state; here the same models from the '
+            'other start.', '', start_state_table(results),
             "## Identified dynamics vs the simulator's linearization", '',
             dynamics_table([row for r in _cases_sorted(results) for row in r.dynamics]
                            + list(extras.get('two_state') or [])),

@@ -20,8 +20,8 @@ from typing import Dict, List, Sequence, Tuple
 
 from lpv_ident.evaluation.experiment import (case_seed, dynamics_rows, DYNAMICS_TIMES_S,
                                              EvaluationSettings, identifier_config, PAPER,
-                                             PRODUCT, product_config, run_mlos_elm,
-                                             simulate_figure3, Y_NAMES)
+                                             PRODUCT, product_config, product_observer,
+                                             run_mlos_elm, simulate_figure3, Y_NAMES)
 from lpv_ident.evaluation.metrics import error_stats, ErrorStats
 from lpv_ident.utils.validation import as_scalar
 import numpy as np
@@ -59,7 +59,7 @@ def _sweep_job(job) -> SweepResult:
     config = product_config(data)
     if kind == 'placement':
         config = config.replace(placement='random', seed=int(seed))
-    run = run_mlos_elm(data, config, int(settings.horizon), PRODUCT)
+    run = run_mlos_elm(data, config, int(settings.horizon), PRODUCT, (), product_observer())
     return SweepResult(kind, float(altitude_m), int(seed), _statistics(data, run),
                        run.info['invalid_fraction'])
 
@@ -103,7 +103,8 @@ def long_run(settings: EvaluationSettings, flights: int = 10,
     flights = int(as_scalar('flights', flights, 1, 1000))
     data = simulate_figure3(altitude_m, True, settings.noise_pct,
                             case_seed(altitude_m, True, settings.seed + 7919), 0.0, flights)
-    run = run_mlos_elm(data, product_config(data), int(settings.horizon), PRODUCT)
+    run = run_mlos_elm(data, product_config(data), int(settings.horizon), PRODUCT, (),
+                       product_observer())
     per = (data.n - 1) // flights
     stats = []
     for i in range(flights):

@@ -21,9 +21,9 @@ import sys
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from lpv_ident.engine.scenario import Scenario
-from lpv_ident.evaluation.experiment import (dynamics_rows, PRODUCT, run_mlos_elm,
-                                             ScenarioData, simulate_scenario, summarize_all,
-                                             Y_NAMES)
+from lpv_ident.evaluation.experiment import (dynamics_rows, PRODUCT, product_observer,
+                                             run_mlos_elm, ScenarioData, simulate_scenario,
+                                             summarize_all, Y_NAMES)
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.utils.validation import InputError
 import numpy as np
@@ -110,7 +110,7 @@ def score_flight(config: IdentifierConfig, index: int, noisy: bool,
     data, profile = tuning_flight(index, noisy, duration_s, realization=realization)
     keep = [int(np.argmin(np.abs(data.t_s - t))) for t in hold_ends_s(profile, data.t_s[-1])]
     config = config.replace(sample_period_s=float(np.median(np.diff(data.t_s))))
-    run = run_mlos_elm(data, config, horizon, PRODUCT, keep)
+    run = run_mlos_elm(data, config, horizon, PRODUCT, keep, product_observer())
     stats, one_step, _, _, _ = summarize_all(data, {PRODUCT: run})
     eig = tuple(float(row['ng_eig_error_pct']) for row in dynamics_rows(data, run))
     return FlightScore(int(index), float(data.altitude_m), bool(noisy), int(realization),

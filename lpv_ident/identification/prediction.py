@@ -31,12 +31,15 @@ class Forecast:
         return self.x.shape[0] - 1
 
 
-def predict(model: LPVModel, x0, p: int, u_future=None, u0=None) -> Forecast:
+def predict(model: LPVModel, x0, p: int, u_future=None, u0=None,
+            output_offset=None) -> Forecast:
     """
     Eq. 20: predict x and y at k..k+p from x(k) = ``x0`` with the model of sample k.
 
     ``u_future`` holds u(k), ..., u(k+p) as p+1 rows (physical). When it is None, ``u0`` = u(k)
-    is held over the horizon (zero-order hold).
+    is held over the horizon (zero-order hold). ``output_offset`` (physical, one per output)
+    is added to the outputs at every step: the output disturbance of
+    :class:`~lpv_ident.identification.state_observer.StateObserver`.
     """
     if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 0:
         raise InputError(f'prediction horizon p must be a non-negative integer, got {p!r}')
@@ -54,7 +57,10 @@ def predict(model: LPVModel, x0, p: int, u_future=None, u0=None) -> Forecast:
     f, g = model.offsets
     x_bar, y_bar = propagate(model.A, model.B, model.C, model.D, f, g, (x0 - cx) / sx,
                              (u_phys - cu) / su)
-    return Forecast(k=model.k, x=x_bar * sx + cx, y=y_bar * sy + cy, u=u_phys)
+    y = y_bar * sy + cy
+    if output_offset is not None:
+        y[:, nx:] += as_array('output_offset', output_offset, len(model.output_names))
+    return Forecast(k=model.k, x=x_bar * sx + cx, y=y, u=u_phys)
 
 
 def relative_error_pct(predicted, actual) -> np.ndarray:

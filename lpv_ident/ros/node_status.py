@@ -85,7 +85,12 @@ class PredictorStatus:
                   'forecasts': stage.n_forecasts, 'errors_scored': stage.n_errors,
                   'stream_resets': stage.n_stream_resets, 'models_rejected': models_rejected,
                   'samples_rejected': samples_rejected, 'horizon': stage.horizon,
-                  'last_error': last_error}
+                  'start_state': stage.start_state, 'last_error': last_error}
+        observer = stage.observer
+        if observer is not None:
+            values['observer_restarts'] = observer.n_restarts
+            for name, sigma in zip(stage.observer_names, observer.noise_pct):
+                values[f'noise_pct.{name}'] = f'{sigma:.4g}'
         values.update({f'loss.{key}': n for key, n in stage.accounting().items()})
         if stage.stats is not None:
             for name, mean, worst in zip(stage.stats.names, stage.stats.mean_abs(),

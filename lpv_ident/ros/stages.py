@@ -8,8 +8,10 @@ reproduces the live models bit for bit.
 - :class:`IdentifierStage`: sample fields -> validation (:mod:`lpv_ident.ros.sample_codec`) ->
   :meth:`MLOSELM.step` -> the LPV model of sample k, with rejection counters per reason.
 - :class:`PredictorStage`: models and samples -> the k+p forecast of Eqs. 19-20 with the
-  inputs held at u(k) (online, future inputs are unknown) -> once sample k+p arrives, the
-  realized relative error in percent of each output (the Eq. 15 metric applied to Eq. 20).
+  inputs held at u(k) (online, future inputs are unknown), from the measured state or from a
+  Kalman filter's estimate of it (:mod:`lpv_ident.identification.state_observer`) -> once
+  sample k+p arrives, the realized relative error in percent of each output (the Eq. 15
+  metric applied to Eq. 20).
 """
 
 from collections import deque
@@ -21,6 +23,8 @@ from lpv_ident.identification.lpv_model import LPVModel
 from lpv_ident.identification.mlos_elm import MLOSELM, StepResult
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.prediction import Forecast, predict, relative_error_pct
+from lpv_ident.identification.state_observer import (DISTURBANCE_SAMPLES, MATCHING_SAMPLES,
+                                                     PROCESS_FLOOR, StateObserver)
 from lpv_ident.ros.sample_codec import decode_sample, DecodedSample, SampleError
 from lpv_ident.ros.sequence_guard import GuardSettings, SequenceGuard
 from lpv_ident.utils.atomic_file import previous_path
@@ -309,6 +313,10 @@ class ErrorStats:
         return '\n'.join(rows)
 
 
+#: Where a forecast starts: the observer's estimate of x(k), or the measured x(k).
+START_STATES = ('filtered', 'measured')
+
+
 class PredictorStage:
     """
     Forecast k..k+p from each model and its sample; score the forecast when k+p arrives.
@@ -319,12 +327,31 @@ class PredictorStage:
     both lock onto the same stream. Every model received ends up forecast, dropped (counted
     per reason in ``models_dropped``) or still waiting; every forecast scored, unscored
     (``forecasts_unscored``) or still pending: :meth:`accounting` adds them up.
+
+    ``start_state`` 'filtered' starts each forecast from the :class:`StateObserver` estimate
+    of x(k) (every measured signal and the models' past; restarted from the measurement after
+    a gap) and adds its output disturbance to the forecast outputs; 'measured' starts from
+    the measured x(k) as Eq. 20 does.
     """
 
     def __init__(self, horizon: int = 5, window: int = 2000,
-                 guard: Optional[GuardSettings] = None):
+                 guard: Optional[GuardSettings] = None, start_state: str = 'filtered',
+                 matching_samples: int = MATCHING_SAMPLES,
+                 process_floor: float = PROCESS_FLOOR,
+                 disturbance_samples: int = DISTURBANCE_SAMPLES):
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise InputError(f'horizon must be an integer >= 1, got {horizon!r}')
+        if start_state not in START_STATES:
+            raise InputError(f'start_state must be one of {START_STATES}, got {start_state!r}')
+        # Checked now, not at the first model.
+        StateObserver(1, 1, 0, matching_samples, process_floor, disturbance_samples)
+        self.start_state = start_state
+        self.observer_settings = (int(matching_samples), float(process_floor),
+                                  int(disturbance_samples))
+        self.observer: Optional[StateObserver] = None
+        self.observer_names: Tuple[str, ...] = ()
+        self._observer_key = None
+        self._observed_k: Optional[int] = None
         self.horizon = horizon
         self.window = max(int(window), horizon + 2)
         self.guard = SequenceGuard(guard)
@@ -364,6 +391,7 @@ class PredictorStage:
                          output_names=names[3:], normalizer=Normalizer(names, -np.ones(4),
                                                                        np.ones(4)))
         predict(model, np.zeros(2), self.horizon, u0=np.zeros(1))
+        StateObserver(2, 1, 1).update(model.to_physical(), np.ones(2), np.ones(1), np.ones(1))
 
     @staticmethod
     def _add(table: Dict[str, int], reason: str, count: int = 1) -> None:
@@ -401,6 +429,7 @@ class PredictorStage:
         self.forecast_ks.clear()
         self.latest_k = None
         self._floor = None
+        self._observed_k = None
         self.n_stream_resets += 1
 
     def _drop_below(self, k: int) -> None:
@@ -483,17 +512,35 @@ class PredictorStage:
         try:
             x0 = sample.vector(model.state_names)
             u0 = sample.vector(model.input_names)
-        except KeyError:
+            offset = None
+            if self.start_state == 'filtered':
+                x0 = self._observe(model, x0, u0, sample.vector(model.output_names))
+                offset = self.observer.disturbance
+        except (KeyError, InputError):
             self._add(self.models_dropped, 'unusable')
             return [], []
         # Eqs. 19-20 with u held at u(k) over the horizon.
-        forecast = predict(model, x0, self.horizon, u0=u0)
+        forecast = predict(model, x0, self.horizon, u0=u0, output_offset=offset)
         self.pending[model.k] = (forecast, model.y_names)
         self.forecast_ks[model.k] = None
         self.n_forecasts += 1
         record = ForecastRecord(k=model.k, stamp_ns=sample.stamp_ns,
                                 names=tuple(model.y_names), forecast=forecast)
         return [record], self._score(model.k)
+
+    def _observe(self, model: LPVModel, x_meas, u, y_meas) -> np.ndarray:
+        """Return the observer's x(k|k); a gap or other signal names restart it."""
+        names = (model.y_names, model.input_names)
+        if self.observer is None or names != self._observer_key:
+            self.observer = StateObserver(len(model.state_names), len(model.input_names),
+                                          len(model.output_names), *self.observer_settings)
+            self._observer_key = names
+            self.observer_names = model.y_names
+            self._observed_k = None
+        restart = self._observed_k is None or model.k != self._observed_k + 1
+        x0 = self.observer.update(model.to_physical(), x_meas, u, y_meas, restart=restart)
+        self._observed_k = model.k
+        return x0
 
     def _score(self, k: int) -> List[RealizedError]:
         entry = self.pending.get(k)

@@ -31,14 +31,18 @@ def suite(tmp_path):
         s.close()
 
 
-@pytest.mark.parametrize('executor', ['events', 'single'])
-def test_every_sample_gets_a_model_and_forecast_errors_match_the_core(suite, executor):
-    s = suite(executor=executor)
+@pytest.mark.parametrize('executor, start_state', [('events', 'filtered'),
+                                                   ('single', 'filtered'),
+                                                   ('events', 'measured')])
+def test_every_sample_gets_a_model_and_forecast_errors_match_the_core(suite, executor,
+                                                                      start_state):
+    args = [] if start_state == 'filtered' else ['-p', f'start_state:={start_state}']
+    s = suite(executor=executor, predictor_args=args)
     rows = engine_like_rows(300, seed=11)
     s.wait_ready(2)
     s.probe.wait_publishers('forecast_error')
     s.publish(sample_message(k, row) for k, row in enumerate(rows))
-    models_ref, errors_ref = offline_run(rows)
+    models_ref, errors_ref = offline_run(rows, start_state=start_state)
     s.probe.spin_until(lambda: len(s.models) == len(models_ref), what='all models')
     s.probe.spin_until(lambda: len(s.errors) == len(errors_ref), what='all forecast errors')
     s.probe.spin_until(lambda: len(s.forecasts) == len(models_ref), what='all forecasts')
@@ -56,6 +60,14 @@ def test_every_sample_gets_a_model_and_forecast_errors_match_the_core(suite, exe
     assert stamps == [k * 20_000_000 for k in sorted(models_ref)]
     assert all(len(f.points) == HORIZON for f in s.forecasts)
     assert s.forecasts[0].points[-1].time_from_start.nanosec == 100_000_000
+    forecasts = str(len(models_ref))
+    s.probe.spin_until(lambda: (s.diagnostics_of('predictor') or {}).get('forecasts')
+                       == forecasts, what='predictor diagnostics after the last forecast')
+    diag = s.diagnostics_of('predictor')
+    assert diag['start_state'] == start_state
+    if start_state == 'filtered':
+        assert diag['observer_restarts'] == '0'
+        assert float(diag['noise_pct.p3_kpa']) > 0.0
 
 
 def test_malformed_samples_are_rejected_counted_and_leave_the_state_alone(suite):

@@ -1,10 +1,14 @@
 """Tests for lpv_ident.ros.stages.PredictorStage (no ROS): pairing, scoring, warm-up."""
 
+from dataclasses import replace
+
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.identification.prediction import predict, relative_error_pct
+from lpv_ident.identification.state_observer import StateObserver
 from lpv_ident.ros.sample_codec import DecodedSample
 from lpv_ident.ros.stages import PredictorStage
+from lpv_ident.utils.validation import InputError
 import numpy as np
 import pytest
 from sample_rows import engine_like_rows, ROW_NAMES
@@ -33,10 +37,24 @@ def test_warm_up_leaves_the_stage_empty():
     assert not stage.samples and not stage.pending and stage.stats is None
 
 
+def expected_starts(models, rows, start_state):
+    """(start state, output offset) of every model's forecast: measured, or the observer's."""
+    if start_state == 'measured':
+        return {k: (rows[k, :2], None) for k in models}
+    observer, last, starts = StateObserver(2, 1, 2), None, {}
+    for k in sorted(models):
+        x0 = observer.update(models[k].to_physical(), rows[k, :2], rows[k, 2:3], rows[k, 3:],
+                             restart=last != k - 1)
+        starts[k] = (x0, observer.disturbance)
+        last = k
+    return starts
+
+
+@pytest.mark.parametrize('start_state', ['filtered', 'measured'])
 @pytest.mark.parametrize('model_first', [True, False])
-def test_every_model_is_forecast_and_scored_in_either_order(run, model_first):
+def test_every_model_is_forecast_and_scored_in_either_order(run, model_first, start_state):
     rows, models, samples = run
-    stage = PredictorStage(horizon=HORIZON)
+    stage = PredictorStage(horizon=HORIZON, start_state=start_state)
     stage.warm_up()
     errors = {}
 
@@ -51,7 +69,50 @@ def test_every_model_is_forecast_and_scored_in_either_order(run, model_first):
             collect(stage.add_model(model))
     assert stage.n_forecasts == len(models)
     assert sorted(errors) == [k for k in sorted(models) if k + HORIZON < len(rows)]
+    starts = expected_starts(models, rows, start_state)
     for k, error in errors.items():
-        forecast = predict(models[k], rows[k, :2], HORIZON, u0=rows[k, 2:3])
+        forecast = predict(models[k], starts[k][0], HORIZON, u0=rows[k, 2:3],
+                           output_offset=starts[k][1])
         actual = np.r_[rows[k + HORIZON, :2], rows[k + HORIZON, 3:]]
         np.testing.assert_array_equal(error, relative_error_pct(forecast.y[HORIZON], actual))
+
+
+def test_filtered_start_restarts_from_the_measurement_after_a_gap(run):
+    rows, models, samples = run
+    stage = PredictorStage(horizon=HORIZON)
+    gap = sorted(models)[40]
+    starts = {}
+    for sample in samples:
+        stage.add_sample(sample)
+        if sample.k in models and sample.k != gap:
+            records, _ = stage.add_model(models[sample.k])
+            starts[sample.k] = records[0].forecast.x[0]
+    assert stage.observer.n_restarts == 1
+    # The first forecast after the missing model starts from the measured state again...
+    np.testing.assert_array_equal(starts[gap + 1], rows[gap + 1, :2])
+    # ...and the next one from the filter (the test rows carry noise).
+    assert not np.array_equal(starts[gap + 2], rows[gap + 2, :2])
+
+
+def test_a_new_stream_restarts_the_observer_and_bad_settings_are_refused(run):
+    rows, models, samples = run
+    stage = PredictorStage(horizon=HORIZON)
+    shift = 10**6   # far beyond max_index_jump: after resync_samples a new stream
+    later = [replace(s, k=s.k + shift, stamp_ns=s.stamp_ns + shift * 20_000_000)
+             for s in samples]
+    starts = {}
+    for sample in samples[:60] + later[:60]:
+        stage.add_sample(sample)
+        model = models.get(sample.k % shift)
+        if model is not None:
+            records, _ = stage.add_model(replace(model, k=sample.k))
+            if records:
+                starts[sample.k] = records[0].forecast.x[0]
+    assert stage.n_stream_resets == 1
+    first = min(k for k in starts if k >= shift)
+    np.testing.assert_array_equal(starts[first], rows[first - shift, :2])
+    assert not np.array_equal(starts[first + 1], rows[first + 1 - shift, :2])
+    for bad in ({'start_state': 'kalman'}, {'matching_samples': 0},
+                {'process_floor': -1.0}, {'process_floor': float('nan')}):
+        with pytest.raises(InputError):
+            PredictorStage(horizon=HORIZON, **bad)

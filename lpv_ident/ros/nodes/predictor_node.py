@@ -15,6 +15,8 @@ import sys
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
+from lpv_ident.identification.state_observer import (DISTURBANCE_SAMPLES, MATCHING_SAMPLES,
+                                                     PROCESS_FLOOR)
 from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp, stamp_ns
 from lpv_ident.ros.model_codec import SerializedModelDecoder
 from lpv_ident.ros.node_main import run
@@ -24,7 +26,7 @@ from lpv_ident.ros.parameters import (diagnostics_period_spec, guard_settings, g
                                       Spec)
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_QOS
 from lpv_ident.ros.sample_codec import decode_sample, SAMPLE_INDEX, SampleError
-from lpv_ident.ros.stages import PredictorStage
+from lpv_ident.ros.stages import PredictorStage, START_STATES
 from lpv_ident.utils.validation import InputError
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -39,6 +41,20 @@ SPECS = (
          'time_from_start = j * sample_period_s.', low=1e-6, high=3600.0, live=True),
     Spec('window', 2000, 'Samples kept to pair models, samples and forecast targets.',
          low=2, high=10**7, constraint='> horizon'),
+    Spec('start_state', 'filtered', 'State a forecast starts from: filtered (a Kalman filter '
+         'on the identified models, from every measured signal, plus an output disturbance '
+         'estimate; noise-free states pass unchanged) or measured (the measured x(k), as '
+         'paper Eq. 20).',
+         choices=START_STATES),
+    Spec('observer_matching_samples', MATCHING_SAMPLES, 'Filtered start: samples over which '
+         'the innovations are averaged to estimate the model error (covariance matching).',
+         low=1, high=10**6),
+    Spec('observer_process_floor', PROCESS_FLOOR, 'Filtered start: smallest state-equation '
+         'error and output-disturbance walk, as a ratio to the sensor noise sigma.', low=0.0,
+         high=100.0),
+    Spec('observer_disturbance_samples', DISTURBANCE_SAMPLES, 'Filtered start: samples over '
+         'which the output residuals are averaged to estimate how fast the output disturbance '
+         'added to the forecasts moves.', low=1, high=10**6),
     sample_durability_spec(),
     diagnostics_period_spec(),
     *guard_specs(),
@@ -65,7 +81,11 @@ class PredictorNode(Node):
                                  f'({horizon})')
         self.sample_period_s = values['sample_period_s']
         self.stage = PredictorStage(horizon=horizon, window=window,
-                                    guard=guard_settings(values))
+                                    guard=guard_settings(values),
+                                    start_state=values['start_state'],
+                                    matching_samples=values['observer_matching_samples'],
+                                    process_floor=values['observer_process_floor'],
+                                    disturbance_samples=values['observer_disturbance_samples'])
         self.stage.warm_up()
         self.n_bad_models = 0
         self._status = PredictorStatus()

@@ -1,0 +1,198 @@
+"""
+The start state of a forecast: a Kalman filter of x(k) on the identified model.
+
+A k+p forecast run from the measured state x(k) inherits that measurement's noise, amplified
+by the model (P3 is four to six times as sensitive to NG as NG itself). Every sample also
+measures the outputs, and ``y = C x + D u + g`` ties them to the state, so a filter on the
+identified model estimates x(k) from every measured signal and from the past:
+
+    x(k|k-1) = A x(k-1|k-1) + B u(k-1) + f          (the model of sample k-1)
+    z(k) = [x, outputs](k) = C x(k) + D u(k) + g + v (the model of sample k; C's state rows
+                                                      are the identity)
+    x(k|k) = x(k|k-1) + K (z(k) - z(k|k-1)),  K = P- C' (C P- C' + R)^-1
+
+in physical units (the models of :meth:`LPVModel.to_physical`). Noise and model error are not
+given but estimated:
+
+- R, the sensor noise: each signal's sigma from the mean absolute second difference of
+  consecutive samples, the estimator of the identifier's noise-adaptive prefilter
+  (:func:`~lpv_ident.identification.product_kernels.update_noise_level`);
+- Q (the state equation's error) and the output equation's error by covariance matching
+  (Myers and Tapley 1976, "Adaptive sequential estimation with unknown noise statistics",
+  IEEE TAC 21(4)): the running mean square of each innovation, over ``matching_samples``
+  samples, minus what P and R explain. Q is kept at least ``process_floor``^2 times the
+  state's sensor variance, so the filter never stops listening to the measurement.
+
+The output equation of a recursively identified model lags the plant where the operating
+point moves fast (the ends of speed ramps: P3 follows a fuel change the model has not yet
+learned). As in offset-free MPC (Pannocchia and Rawlings 2003, "Disturbance models for
+offset-free model-predictive control", AIChE J 49(2)), each output carries a disturbance d,
+a random walk estimated from the residual y(k) - (C x(k|k) + D u(k) + g) by a scalar Kalman
+filter whose walk variance is again matched to its innovations (over
+``disturbance_samples``, at least ``process_floor``^2 R). A forecast adds d to its outputs
+(:attr:`disturbance`, ``predict(..., output_offset=d)``).
+
+On noise-free data R is ~0, the estimate is the measured state and d the present residual;
+under noise the model's past and the outputs carry most of the information. A gap, a new
+stream or a non-finite result restarts the filter from the measured state (``n_restarts``).
+"""
+
+from typing import Optional
+
+from lpv_ident.identification.lpv_model import PhysicalLPVModel
+from lpv_ident.identification.product_kernels import update_noise_level
+from lpv_ident.utils.validation import as_array, as_scalar, InputError
+import numpy as np
+
+#: Defaults: innovation averaging windows (samples) of the state and of the output
+#: disturbance, and the process-noise floor (ratio to the sensor sigma).
+MATCHING_SAMPLES = 100
+DISTURBANCE_SAMPLES = 25
+PROCESS_FLOOR = 0.1
+#: Smallest noise sigma used, percent of the value (keeps the innovation covariance regular).
+NOISE_FLOOR_PCT = 1e-4
+
+
+class StateObserver:
+    """
+    Filtered state x(k|k) for forecasts, from the models and the measured samples in order.
+
+    Call :meth:`update` once per sample with that sample's physical model; it returns the
+    state estimate to start the sample's forecast from.
+    """
+
+    def __init__(self, n_x: int, n_u: int, n_outputs: int,
+                 matching_samples: int = MATCHING_SAMPLES,
+                 process_floor: float = PROCESS_FLOOR,
+                 disturbance_samples: int = DISTURBANCE_SAMPLES):
+        for name, value, low in (('n_x', n_x, 1), ('n_u', n_u, 1), ('n_outputs', n_outputs, 0),
+                                 ('matching_samples', matching_samples, 1),
+                                 ('disturbance_samples', disturbance_samples, 1)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise InputError(f'{name} must be an integer >= {low}, got {value!r}')
+        self.process_floor = as_scalar('process_floor', process_floor, low=0.0)
+        self.n_x, self.n_u, self.n_outputs = int(n_x), int(n_u), int(n_outputs)
+        self.matching_samples = int(matching_samples)
+        self.disturbance_samples = int(disturbance_samples)
+        n_raw, n_z = self.n_x + self.n_u + self.n_outputs, self.n_x + self.n_outputs
+        # Noise estimator memory: raw(k-1), raw(k-2), sigma per measured signal, counters.
+        self._o_raw, self._o_raw2, self._o_level = 0, n_raw, 2 * n_raw
+        self._o_cnt = 2 * n_raw + n_z
+        self._noise = np.zeros(self._o_cnt + 9)
+        self.n_restarts = 0
+        self.n_updates = 0
+        self.x: Optional[np.ndarray] = None
+        self.P: Optional[np.ndarray] = None
+        self._model: Optional[PhysicalLPVModel] = None
+        self._u: Optional[np.ndarray] = None
+        self._mean_square: Optional[np.ndarray] = None
+        #: Output disturbance d (physical units), its variance and innovation mean square.
+        self.d: Optional[np.ndarray] = None
+        self._p_d = self._ms_d = None
+        self._fresh = True
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """Output disturbance d(k) to add to a forecast's outputs (zeros before any sample)."""
+        return np.zeros(self.n_outputs) if self.d is None else self.d.copy()
+
+    @property
+    def noise_pct(self) -> np.ndarray:
+        """Estimated sensor noise sigma of every measured state and output, percent."""
+        return self._noise[self._o_level:self._o_cnt].copy()
+
+    def reset(self) -> None:
+        """Forget the filter (the next update starts from the measured state)."""
+        self.x = self.P = self._model = self._u = self._mean_square = None
+        self.d = self._p_d = self._ms_d = None
+        self._fresh = True
+
+    def _noise_variance(self, raw: np.ndarray, z: np.ndarray, restart: bool) -> np.ndarray:
+        update_noise_level(raw, self._noise, self._o_raw, self._o_raw2, self._o_level,
+                           self._o_cnt, self.n_x, self.n_x + self.n_u, z.size, restart)
+        n_raw = raw.size
+        self._noise[self._o_raw2:self._o_raw2 + n_raw] = self._noise[self._o_raw:self._o_raw
+                                                                     + n_raw]
+        self._noise[self._o_raw:self._o_raw + n_raw] = raw
+        sigma = np.maximum(self.noise_pct, NOISE_FLOOR_PCT) / 100.0 * np.maximum(np.abs(z), 1e-12)
+        return sigma * sigma
+
+    def update(self, model: PhysicalLPVModel, x_meas, u, y_meas,
+               restart: bool = False) -> np.ndarray:
+        """
+        Return x(k|k) from the model of sample k and the measured x(k), u(k), y(k).
+
+        ``restart`` (a gap or a new stream before this sample) starts again from x(k).
+        """
+        x_meas = as_array('x_meas', x_meas, self.n_x)
+        u = as_array('u', u, self.n_u)
+        y_meas = as_array('y_meas', y_meas, self.n_outputs)
+        n_z = self.n_x + self.n_outputs
+        if model.C.shape != (n_z, self.n_x) or model.A.shape != (self.n_x, self.n_x):
+            raise InputError(f'model has A {model.A.shape}, C {model.C.shape}; the observer '
+                             f'needs A ({self.n_x}, {self.n_x}), C ({n_z}, {self.n_x})')
+        z = np.concatenate((x_meas, y_meas))
+        r0 = self._noise_variance(np.concatenate((x_meas, u, y_meas)), z,
+                                  restart or self._fresh)
+        self._fresh = False
+        estimate = None if restart or self.x is None else self._filter(model, z, u, r0)
+        fresh = estimate is None
+        if fresh:
+            if self.x is not None:
+                self.n_restarts += 1
+            estimate = x_meas.copy()
+            self.P = np.diag(r0[:self.n_x])
+            self._mean_square = r0.copy()
+        self.x = estimate
+        self._model, self._u = model, u
+        n_x = self.n_x
+        residual = y_meas - (model.C[n_x:] @ estimate + model.D[n_x:] @ u + model.g[n_x:])
+        self._update_disturbance(residual, r0[n_x:], fresh)
+        self.n_updates += 1
+        return estimate.copy()
+
+    def _update_disturbance(self, residual, r0, fresh: bool) -> None:
+        """Scalar random-walk filter of each output's disturbance, walk variance matched."""
+        if not fresh and np.all(np.isfinite(residual)):
+            innovation = residual - self.d
+            weight = 1.0 / self.disturbance_samples
+            self._ms_d = (1.0 - weight) * self._ms_d + weight * innovation ** 2
+            walk = np.maximum(self.process_floor ** 2 * r0, self._ms_d - r0 - self._p_d)
+            p_prior = self._p_d + walk
+            gain = p_prior / (p_prior + r0)
+            d = self.d + gain * innovation
+            if np.all(np.isfinite(d)):
+                self.d, self._p_d = d, (1.0 - gain) * p_prior
+                return
+        self.d = np.where(np.isfinite(residual), residual, 0.0)
+        self._p_d, self._ms_d = r0.copy(), r0.copy()
+
+    def _filter(self, model: PhysicalLPVModel, z, u, r0) -> Optional[np.ndarray]:
+        with np.errstate(over='ignore', invalid='ignore'):
+            return self._kalman(model, z, u, r0)
+
+    def _kalman(self, model: PhysicalLPVModel, z, u, r0) -> Optional[np.ndarray]:
+        prev, n_x = self._model, self.n_x
+        x_prior = prev.A @ self.x + prev.B @ self._u + prev.f
+        apa = prev.A @ self.P @ prev.A.T
+        innovation = z - (model.C @ x_prior + model.D @ u + model.g)
+        weight = 1.0 / self.matching_samples
+        self._mean_square = (1.0 - weight) * self._mean_square + weight * innovation ** 2
+        # Covariance matching: what the innovations show beyond P and the sensor noise.
+        q = np.maximum(self.process_floor ** 2 * r0[:n_x],
+                       self._mean_square[:n_x] - r0[:n_x] - np.diag(apa))
+        p_prior = apa + np.diag(q)
+        cp = model.C @ p_prior
+        r = r0.copy()
+        r[n_x:] = np.maximum(r0[n_x:], self._mean_square[n_x:] - np.diag(cp @ model.C.T)[n_x:])
+        s = cp @ model.C.T + np.diag(r)
+        try:
+            gain = np.linalg.solve(s, cp).T
+        except np.linalg.LinAlgError:
+            return None
+        estimate = x_prior + gain @ innovation
+        p = p_prior - gain @ cp
+        self.P = 0.5 * (p + p.T)
+        if not (np.all(np.isfinite(estimate)) and np.all(np.isfinite(self.P))):
+            return None
+        return estimate
