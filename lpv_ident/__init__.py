@@ -26,6 +26,7 @@ _EXPORTS = {
     'Normalizer': 'lpv_ident.identification.normalization',
     'Forecast': 'lpv_ident.identification.prediction',
     'predict': 'lpv_ident.identification.prediction',
+    'StateObserver': 'lpv_ident.identification.state_observer',
     'decode_model': 'lpv_ident.ros.model_codec',
     'encode_model': 'lpv_ident.ros.model_codec',
     'EngineSimulator': 'lpv_ident.engine.simulator',

@@ -40,6 +40,7 @@ stream or a non-finite result restarts the filter from the measured state (``n_r
 from typing import Optional
 
 from lpv_ident.identification.lpv_model import PhysicalLPVModel
+from lpv_ident.identification.observer_kernels import disturbance_step, state_step
 from lpv_ident.identification.product_kernels import update_noise_level
 from lpv_ident.utils.validation import as_array, as_scalar, InputError
 import numpy as np
@@ -153,46 +154,22 @@ class StateObserver:
 
     def _update_disturbance(self, residual, r0, fresh: bool) -> None:
         """Scalar random-walk filter of each output's disturbance, walk variance matched."""
-        if not fresh and np.all(np.isfinite(residual)):
-            innovation = residual - self.d
-            weight = 1.0 / self.disturbance_samples
-            self._ms_d = (1.0 - weight) * self._ms_d + weight * innovation ** 2
-            walk = np.maximum(self.process_floor ** 2 * r0, self._ms_d - r0 - self._p_d)
-            p_prior = self._p_d + walk
-            gain = p_prior / (p_prior + r0)
-            d = self.d + gain * innovation
-            if np.all(np.isfinite(d)):
-                self.d, self._p_d = d, (1.0 - gain) * p_prior
-                return
+        if not fresh and disturbance_step(residual, r0, self.d, self._p_d, self._ms_d,
+                                          1.0 / self.disturbance_samples,
+                                          self.process_floor ** 2):
+            return
         self.d = np.where(np.isfinite(residual), residual, 0.0)
         self._p_d, self._ms_d = r0.copy(), r0.copy()
 
     def _filter(self, model: PhysicalLPVModel, z, u, r0) -> Optional[np.ndarray]:
-        with np.errstate(over='ignore', invalid='ignore'):
-            return self._kalman(model, z, u, r0)
-
-    def _kalman(self, model: PhysicalLPVModel, z, u, r0) -> Optional[np.ndarray]:
-        prev, n_x = self._model, self.n_x
-        x_prior = prev.A @ self.x + prev.B @ self._u + prev.f
-        apa = prev.A @ self.P @ prev.A.T
-        innovation = z - (model.C @ x_prior + model.D @ u + model.g)
-        weight = 1.0 / self.matching_samples
-        self._mean_square = (1.0 - weight) * self._mean_square + weight * innovation ** 2
-        # Covariance matching: what the innovations show beyond P and the sensor noise.
-        q = np.maximum(self.process_floor ** 2 * r0[:n_x],
-                       self._mean_square[:n_x] - r0[:n_x] - np.diag(apa))
-        p_prior = apa + np.diag(q)
-        cp = model.C @ p_prior
-        r = r0.copy()
-        r[n_x:] = np.maximum(r0[n_x:], self._mean_square[n_x:] - np.diag(cp @ model.C.T)[n_x:])
-        s = cp @ model.C.T + np.diag(r)
-        try:
-            gain = np.linalg.solve(s, cp).T
-        except np.linalg.LinAlgError:
+        """Return x(k|k), or None when the step fails (non-finite, S not positive)."""
+        prev = self._model
+        x_new = np.empty(self.n_x)
+        p_new = np.empty((self.n_x, self.n_x))
+        arrays = [np.ascontiguousarray(v, dtype=np.float64) for v in (
+            prev.A, prev.B, prev.f, model.C, model.D, model.g)]
+        if not state_step(*arrays, self.x, self.P, self._u, u, z, r0, self._mean_square,
+                          1.0 / self.matching_samples, self.process_floor ** 2, x_new, p_new):
             return None
-        estimate = x_prior + gain @ innovation
-        p = p_prior - gain @ cp
-        self.P = 0.5 * (p + p.T)
-        if not (np.all(np.isfinite(estimate)) and np.all(np.isfinite(self.P))):
-            return None
-        return estimate
+        self.P = p_new
+        return x_new

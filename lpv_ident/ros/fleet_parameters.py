@@ -20,7 +20,8 @@ from dataclasses import fields, replace
 from typing import List, Optional, Sequence, Tuple
 
 from lpv_ident.ros.fleet import check_engines, FORECAST_WINDOW, parameter_key
-from lpv_ident.ros.parameters import NodeParameters, overrides_of, ParameterError, Spec
+from lpv_ident.ros.parameters import (NodeParameters, overrides_of, ParameterError, Spec,
+                                      start_state_spec)
 from lpv_ident.utils.validation import InputError
 
 
@@ -112,6 +113,7 @@ def predictor_specs(node, with_sample_period: bool = True) -> Tuple[Spec, ...]:
         Spec('window', FORECAST_WINDOW, 'Samples kept per engine to pair models, samples and '
              'forecast targets.', low=2, high=10**7, constraint='> horizon',
              check=_window_problem(horizon)),
+        start_state_spec(),
     ]
     if with_sample_period:
         specs.append(Spec('sample_period_s', 0.02, 'Sample period of the data, s: a forecast '

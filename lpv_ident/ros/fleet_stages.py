@@ -286,9 +286,11 @@ class EnginePredictor:
     """One engine's predictor: serialized samples and models in, forecasts and errors out."""
 
     def __init__(self, namespace: str, horizon: int = 5, window: int = 2000,
-                 sample_period_s: float = 0.02, guard: Optional[GuardSettings] = None):
+                 sample_period_s: float = 0.02, guard: Optional[GuardSettings] = None,
+                 start_state: str = 'filtered'):
         self.namespace = namespace
-        self.stage = PredictorStage(horizon=horizon, window=window, guard=guard)
+        self.stage = PredictorStage(horizon=horizon, window=window, guard=guard,
+                                    start_state=start_state)
         self.sample_period_s = float(sample_period_s)
         self.sample_decoder = SerializedSampleDecoder()
         self.model_decoder = SerializedModelDecoder()

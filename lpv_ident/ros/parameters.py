@@ -329,6 +329,14 @@ def _shown(value) -> str:
     return repr(list(value) if _is_sequence(value) else value)
 
 
+def start_state_spec() -> Spec:
+    """Return the predictors' ``start_state`` parameter (PredictorStage.START_STATES)."""
+    return Spec('start_state', 'filtered', 'State a forecast starts from: filtered (a Kalman '
+                'filter on the identified models, from every measured signal, plus an output '
+                'disturbance estimate; noise-free states pass unchanged) or measured (the '
+                'measured x(k), as paper Eq. 20).', choices=('filtered', 'measured'))
+
+
 def sample_durability_spec() -> Spec:
     """Return the ``sample_durability`` parameter of the sample subscribers."""
     return Spec('sample_durability', 'volatile',

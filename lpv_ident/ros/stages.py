@@ -381,8 +381,8 @@ class PredictorStage:
         """
         Run one throwaway forecast before the first real model.
 
-        The compiled propagation kernel loads on its first call (a few hundred ms from
-        numba's cache, seconds to build); a node should not stall on it mid-stream.
+        The compiled propagation and filter kernels load on their first call (a few hundred ms
+        from numba's cache, seconds to build); a node should not stall on them mid-stream.
         """
         names = ('x0', 'x1', 'u0', 'o0')
         model = LPVModel(k=0, t_s=0.0, alpha=0.0, alpha_norm=0.0, A=0.5 * np.eye(2),
@@ -391,7 +391,9 @@ class PredictorStage:
                          output_names=names[3:], normalizer=Normalizer(names, -np.ones(4),
                                                                        np.ones(4)))
         predict(model, np.zeros(2), self.horizon, u0=np.zeros(1))
-        StateObserver(2, 1, 1).update(model.to_physical(), np.ones(2), np.ones(1), np.ones(1))
+        observer, physical = StateObserver(2, 1, 1), model.to_physical()
+        for _ in range(2):   # the second update runs (and loads) the compiled filter steps
+            observer.update(physical, np.ones(2), np.ones(1), np.ones(1))
 
     @staticmethod
     def _add(table: Dict[str, int], reason: str, count: int = 1) -> None:

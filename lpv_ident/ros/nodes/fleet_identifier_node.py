@@ -121,7 +121,7 @@ class FleetIdentifierNode(Node):
             if forecast:
                 engine_predictor = EnginePredictor(namespace, values['horizon'],
                                                    values['window'], config.sample_period_s,
-                                                   guard)
+                                                   guard, values['start_state'])
                 engine_predictor.stage.warm_up()
                 predictor = (engine_predictor, self.create_publisher(
                     JointTrajectory, f'{namespace}/forecast', STREAM_QOS), self.create_publisher(

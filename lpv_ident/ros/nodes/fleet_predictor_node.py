@@ -48,7 +48,7 @@ class FleetPredictorNode(Node):
         self.engines = []
         for namespace in engines:
             engine = EnginePredictor(namespace, horizon, values['window'],
-                                     values['sample_period_s'], guard)
+                                     values['sample_period_s'], guard, values['start_state'])
             engine.stage.warm_up()
             outputs = (self.create_publisher(JointTrajectory, f'{namespace}/forecast',
                                              STREAM_QOS),

@@ -23,10 +23,10 @@ from lpv_ident.ros.node_main import run
 from lpv_ident.ros.node_status import PredictorStatus
 from lpv_ident.ros.parameters import (diagnostics_period_spec, guard_settings, guard_specs,
                                       NodeParameters, ParameterError, sample_durability_spec,
-                                      Spec)
+                                      Spec, start_state_spec)
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_QOS
 from lpv_ident.ros.sample_codec import decode_sample, SAMPLE_INDEX, SampleError
-from lpv_ident.ros.stages import PredictorStage, START_STATES
+from lpv_ident.ros.stages import PredictorStage
 from lpv_ident.utils.validation import InputError
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -41,11 +41,7 @@ SPECS = (
          'time_from_start = j * sample_period_s.', low=1e-6, high=3600.0, live=True),
     Spec('window', 2000, 'Samples kept to pair models, samples and forecast targets.',
          low=2, high=10**7, constraint='> horizon'),
-    Spec('start_state', 'filtered', 'State a forecast starts from: filtered (a Kalman filter '
-         'on the identified models, from every measured signal, plus an output disturbance '
-         'estimate; noise-free states pass unchanged) or measured (the measured x(k), as '
-         'paper Eq. 20).',
-         choices=START_STATES),
+    start_state_spec(),
     Spec('observer_matching_samples', MATCHING_SAMPLES, 'Filtered start: samples over which '
          'the innovations are averaged to estimate the model error (covariance matching).',
          low=1, high=10**6),

@@ -1,0 +1,146 @@
+"""
+Compiled steps of :class:`~lpv_ident.identification.state_observer.StateObserver`.
+
+A predictor runs the filter once per sample; in plain numpy its dozens of small-array
+operations cost ~250 us, compiled a few. Sizes are tiny (2 states, 4 measured signals), so
+the loops are written out and S is factored by a Cholesky decomposition of its own (S is the
+innovation covariance: symmetric positive definite whenever the filter is healthy).
+"""
+
+from numba import njit
+import numpy as np
+
+
+@njit(cache=True)
+def _cholesky_solve(s, rhs, out):
+    """Solve s out = rhs for SPD s (m x m) and rhs (m x n); False if s is not positive."""
+    m = s.shape[0]
+    low = np.zeros((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            total = s[i, j]
+            for k in range(j):
+                total -= low[i, k] * low[j, k]
+            if i == j:
+                if not total > 0.0:
+                    return False
+                low[i, i] = np.sqrt(total)
+            else:
+                low[i, j] = total / low[j, j]
+    n = rhs.shape[1]
+    for col in range(n):
+        for i in range(m):   # forward: low y = rhs
+            total = rhs[i, col]
+            for k in range(i):
+                total -= low[i, k] * out[k, col]
+            out[i, col] = total / low[i, i]
+        for i in range(m - 1, -1, -1):   # backward: low' out = y
+            total = out[i, col]
+            for k in range(i + 1, m):
+                total -= low[k, i] * out[k, col]
+            out[i, col] = total / low[i, i]
+    return True
+
+
+@njit(cache=True)
+def _sandwich(a, p):
+    """Return a p a' (small square matrices)."""
+    n = a.shape[0]
+    ap = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            for k in range(n):
+                ap[i, j] += a[i, k] * p[k, j]
+    out = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            for k in range(n):
+                out[i, j] += ap[i, k] * a[j, k]
+    return out
+
+
+@njit(cache=True)
+def state_step(a, b, f, c, d, g, x, p, u_prev, u, z, r0, mean_square, weight, floor2,
+               x_out, p_out):
+    """
+    One Kalman step of x with covariance-matched Q and output-equation error, in place.
+
+    Prediction with the previous model (a, b, f) and input u_prev, correction with the present
+    model's (c, d, g) and z = [x, outputs] measured; ``mean_square`` (the innovations' running
+    mean square) is updated. Return False when the result is not finite or S not positive.
+    """
+    n, m = x.size, z.size
+    x_prior = f.copy()
+    for i in range(n):
+        for j in range(n):
+            x_prior[i] += a[i, j] * x[j]
+        for j in range(u_prev.size):
+            x_prior[i] += b[i, j] * u_prev[j]
+    apa = _sandwich(a, p)
+    innovation = z - g
+    for i in range(m):
+        for j in range(n):
+            innovation[i] -= c[i, j] * x_prior[j]
+        for j in range(u.size):
+            innovation[i] -= d[i, j] * u[j]
+        mean_square[i] = (1.0 - weight) * mean_square[i] + weight * innovation[i] ** 2
+    p_prior = apa.copy()
+    for i in range(n):
+        p_prior[i, i] += max(floor2 * r0[i], mean_square[i] - r0[i] - apa[i, i])
+    cp = np.zeros((m, n))
+    for i in range(m):
+        for j in range(n):
+            for k in range(n):
+                cp[i, j] += c[i, k] * p_prior[k, j]
+    s = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            for k in range(n):
+                s[i, j] += cp[i, k] * c[j, k]
+    for i in range(m):
+        r = r0[i] if i < n else max(r0[i], mean_square[i] - s[i, i])
+        s[i, i] += r
+    gain_t = np.empty((m, n))
+    if not _cholesky_solve(s, cp, gain_t):
+        return False
+    for i in range(n):
+        total = x_prior[i]
+        for k in range(m):
+            total += gain_t[k, i] * innovation[k]
+        x_out[i] = total
+    p_new = p_prior.copy()
+    for i in range(n):
+        for j in range(n):
+            for k in range(m):
+                p_new[i, j] -= gain_t[k, i] * cp[k, j]
+    for i in range(n):
+        for j in range(n):
+            p_out[i, j] = 0.5 * (p_new[i, j] + p_new[j, i])
+    return np.all(np.isfinite(x_out)) and np.all(np.isfinite(p_out))
+
+
+@njit(cache=True)
+def disturbance_step(residual, r0, d, p_d, mean_square, weight, floor2):
+    """
+    One scalar random-walk Kalman step per output disturbance, walk variance matched, in place.
+
+    Return False (nothing changed) when the residual or the result is not finite.
+    """
+    m = d.size
+    new_d = np.empty(m)
+    new_p = np.empty(m)
+    new_ms = np.empty(m)
+    for i in range(m):
+        innovation = residual[i] - d[i]
+        new_ms[i] = (1.0 - weight) * mean_square[i] + weight * innovation * innovation
+        walk = max(floor2 * r0[i], new_ms[i] - r0[i] - p_d[i])
+        p_prior = p_d[i] + walk
+        gain = p_prior / (p_prior + r0[i])
+        new_d[i] = d[i] + gain * innovation
+        new_p[i] = (1.0 - gain) * p_prior
+        if not (np.isfinite(new_d[i]) and np.isfinite(new_p[i]) and np.isfinite(new_ms[i])):
+            return False
+    d[:] = new_d
+    p_d[:] = new_p
+    mean_square[:] = new_ms
+    return True
