@@ -60,14 +60,40 @@ def _sandwich(a, p):
 
 
 @njit(cache=True)
+def _covariances(c, apa, r0, mean_square, floor2, n):
+    """Return P- (Q matched), C P- and S = C P- C' + R (output error matched) for this step."""
+    m = c.shape[0]
+    p_prior = apa.copy()
+    for i in range(n):
+        p_prior[i, i] += max(floor2 * r0[i], mean_square[i] - r0[i] - apa[i, i])
+    cp = np.zeros((m, n))
+    for i in range(m):
+        for j in range(n):
+            for k in range(n):
+                cp[i, j] += c[i, k] * p_prior[k, j]
+    s = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            for k in range(n):
+                s[i, j] += cp[i, k] * c[j, k]
+    for i in range(m):
+        s[i, i] += r0[i] if i < n else max(r0[i], mean_square[i] - s[i, i])
+    return p_prior, cp, s
+
+
+@njit(cache=True)
 def state_step(a, b, f, c, d, g, x, p, u_prev, u, z, r0, mean_square, weight, floor2,
-               x_out, p_out):
+               gate_sigma, gate_floor, exempt, gated, x_out, p_out):
     """
     One Kalman step of x with covariance-matched Q and output-equation error, in place.
 
     Prediction with the previous model (a, b, f) and input u_prev, correction with the present
-    model's (c, d, g) and z = [x, outputs] measured; ``mean_square`` (the innovations' running
-    mean square) is updated. Return False when the result is not finite or S not positive.
+    model's (c, d, g) and z = [x, outputs] measured. A channel is left out (``gated`` set)
+    when its innovation exceeds ``gate_sigma`` predicted standard deviations and
+    ``gate_floor`` times its value (an innovation test; ``gate_sigma`` <= 0: none; never for an
+    ``exempt`` channel, whose innovation becomes its new error scale), or when ``gated`` comes
+    in set; ``mean_square`` (the innovations' running mean square) is updated for the others.
+    Return False when the result is not finite or S not positive.
     """
     n, m = x.size, z.size
     x_prior = f.copy()
@@ -83,23 +109,28 @@ def state_step(a, b, f, c, d, g, x, p, u_prev, u, z, r0, mean_square, weight, fl
             innovation[i] -= c[i, j] * x_prior[j]
         for j in range(u.size):
             innovation[i] -= d[i, j] * u[j]
-        mean_square[i] = (1.0 - weight) * mean_square[i] + weight * innovation[i] ** 2
-    p_prior = apa.copy()
-    for i in range(n):
-        p_prior[i, i] += max(floor2 * r0[i], mean_square[i] - r0[i] - apa[i, i])
-    cp = np.zeros((m, n))
+    if gate_sigma > 0.0:
+        _, _, s = _covariances(c, apa, r0, mean_square, floor2, n)   # before this sample
+        for i in range(m):
+            size = abs(innovation[i])
+            if (not exempt[i] and size > gate_sigma * np.sqrt(s[i, i])
+                    and size > gate_floor * abs(z[i])):
+                gated[i] = True
     for i in range(m):
-        for j in range(n):
-            for k in range(n):
-                cp[i, j] += c[i, k] * p_prior[k, j]
-    s = np.zeros((m, m))
+        if not gated[i]:
+            mean_square[i] = (1.0 - weight) * mean_square[i] + weight * innovation[i] ** 2
+        if exempt[i]:   # a change taken as real: its size is the new error scale
+            mean_square[i] = max(mean_square[i], innovation[i] ** 2)
+    p_prior, cp, s = _covariances(c, apa, r0, mean_square, floor2, n)
     for i in range(m):
-        for j in range(m):
-            for k in range(n):
-                s[i, j] += cp[i, k] * c[j, k]
-    for i in range(m):
-        r = r0[i] if i < n else max(r0[i], mean_square[i] - s[i, i])
-        s[i, i] += r
+        if gated[i]:   # the channel drops out of this correction
+            innovation[i] = 0.0
+            for j in range(n):
+                cp[i, j] = 0.0
+            for j in range(m):
+                s[i, j] = 0.0
+                s[j, i] = 0.0
+            s[i, i] = 1.0
     gain_t = np.empty((m, n))
     if not _cholesky_solve(s, cp, gain_t):
         return False
@@ -120,17 +151,20 @@ def state_step(a, b, f, c, d, g, x, p, u_prev, u, z, r0, mean_square, weight, fl
 
 
 @njit(cache=True)
-def disturbance_step(residual, r0, d, p_d, mean_square, weight, floor2):
+def disturbance_step(residual, r0, d, p_d, mean_square, weight, floor2, gated):
     """
     One scalar random-walk Kalman step per output disturbance, walk variance matched, in place.
 
-    Return False (nothing changed) when the residual or the result is not finite.
+    A ``gated`` output keeps its disturbance. Return False (nothing changed) when the residual
+    or the result is not finite.
     """
     m = d.size
-    new_d = np.empty(m)
-    new_p = np.empty(m)
-    new_ms = np.empty(m)
+    new_d = d.copy()
+    new_p = p_d.copy()
+    new_ms = mean_square.copy()
     for i in range(m):
+        if gated[i]:
+            continue
         innovation = residual[i] - d[i]
         new_ms[i] = (1.0 - weight) * mean_square[i] + weight * innovation * innovation
         walk = max(floor2 * r0[i], new_ms[i] - r0[i] - p_d[i])

@@ -32,6 +32,13 @@ filter whose walk variance is again matched to its innovations (over
 ``disturbance_samples``, at least ``process_floor``^2 R). A forecast adds d to its outputs
 (:attr:`disturbance`, ``predict(..., output_offset=d)``).
 
+A faulty sensor is left out rather than followed, as the identifier's gating does (same
+thresholds): a channel whose innovation exceeds ``gate_sigma`` (8) predicted standard deviations
+and 1 % of its value, or whose value has repeated for 50 samples while its noise estimate
+says it should move, drops out of the correction, of the matching and of the disturbance
+(``gated``, counted per channel in ``n_gated``); after 500 gated samples in a row the change
+is taken as real. ``gate_sigma`` 0 turns this off.
+
 On noise-free data R is ~0, the estimate is the measured state and d the present residual;
 under noise the model's past and the outputs carry most of the information. A gap, a new
 stream or a non-finite result restarts the filter from the measured state (``n_restarts``).
@@ -52,6 +59,12 @@ DISTURBANCE_SAMPLES = 25
 PROCESS_FLOOR = 0.1
 #: Smallest noise sigma used, percent of the value (keeps the innovation covariance regular).
 NOISE_FLOOR_PCT = 1e-4
+#: Sensor-fault gating, as the identifier's defaults (IdentifierConfig.gate_sigma etc.).
+GATE_SIGMA = 8.0
+GATE_FLOOR = 0.01
+STUCK_SAMPLES = 50
+STUCK_NOISE_PCT = 0.01
+GATE_RELEASE_SAMPLES = 500
 
 
 class StateObserver:
@@ -65,13 +78,15 @@ class StateObserver:
     def __init__(self, n_x: int, n_u: int, n_outputs: int,
                  matching_samples: int = MATCHING_SAMPLES,
                  process_floor: float = PROCESS_FLOOR,
-                 disturbance_samples: int = DISTURBANCE_SAMPLES):
+                 disturbance_samples: int = DISTURBANCE_SAMPLES,
+                 gate_sigma: float = GATE_SIGMA):
         for name, value, low in (('n_x', n_x, 1), ('n_u', n_u, 1), ('n_outputs', n_outputs, 0),
                                  ('matching_samples', matching_samples, 1),
                                  ('disturbance_samples', disturbance_samples, 1)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise InputError(f'{name} must be an integer >= {low}, got {value!r}')
         self.process_floor = as_scalar('process_floor', process_floor, low=0.0)
+        self.gate_sigma = as_scalar('gate_sigma', gate_sigma, low=0.0)
         self.n_x, self.n_u, self.n_outputs = int(n_x), int(n_u), int(n_outputs)
         self.matching_samples = int(matching_samples)
         self.disturbance_samples = int(disturbance_samples)
@@ -91,6 +106,16 @@ class StateObserver:
         self.d: Optional[np.ndarray] = None
         self._p_d = self._ms_d = None
         self._fresh = True
+        #: Channels (states, then outputs) left out at the last update, and counts per channel.
+        self.gated = np.zeros(n_z, dtype=bool)
+        self.n_gated = np.zeros(n_z, dtype=np.int64)
+        self._gated_run = np.zeros(n_z, dtype=np.int64)
+        self._repeats = np.zeros(n_z, dtype=np.int64)
+        self._z_prev: Optional[np.ndarray] = None
+        # What the filter expected of each channel at the last update, and when its value
+        # last changed (a stuck sensor on noise-free data shows only against the model).
+        self._expected = np.zeros(n_z)
+        self._expected_at_change = np.zeros(n_z)
 
     @property
     def disturbance(self) -> np.ndarray:
@@ -105,18 +130,45 @@ class StateObserver:
     def reset(self) -> None:
         """Forget the filter (the next update starts from the measured state)."""
         self.x = self.P = self._model = self._u = self._mean_square = None
-        self.d = self._p_d = self._ms_d = None
+        self.d = self._p_d = self._ms_d = self._z_prev = None
         self._fresh = True
+        self._gated_run[:] = 0
+        self._repeats[:] = 0
 
-    def _noise_variance(self, raw: np.ndarray, z: np.ndarray, restart: bool) -> np.ndarray:
+    def _noise_variance(self, z: np.ndarray) -> np.ndarray:
+        """R: each measured signal's noise variance from the estimate so far (floored)."""
+        sigma = np.maximum(self.noise_pct, NOISE_FLOOR_PCT) / 100.0 * np.maximum(np.abs(z), 1e-12)
+        return sigma * sigma
+
+    def _update_noise(self, raw: np.ndarray, n_z: int, restart: bool) -> None:
         update_noise_level(raw, self._noise, self._o_raw, self._o_raw2, self._o_level,
-                           self._o_cnt, self.n_x, self.n_x + self.n_u, z.size, restart)
+                           self._o_cnt, self.n_x, self.n_x + self.n_u, n_z, restart)
         n_raw = raw.size
         self._noise[self._o_raw2:self._o_raw2 + n_raw] = self._noise[self._o_raw:self._o_raw
                                                                      + n_raw]
         self._noise[self._o_raw:self._o_raw + n_raw] = raw
-        sigma = np.maximum(self.noise_pct, NOISE_FLOOR_PCT) / 100.0 * np.maximum(np.abs(z), 1e-12)
-        return sigma * sigma
+
+    def _stuck(self, z: np.ndarray) -> np.ndarray:
+        """
+        Channels that repeated one value STUCK_SAMPLES times while they should move.
+
+        They should when their noise estimate is above STUCK_NOISE_PCT, or when the filter's
+        expectation of them moved by more than GATE_FLOOR of the value since the value last
+        changed; and only while some other signal changes (a source that repeats every value,
+        a simulation at steady state, is no stuck sensor).
+        """
+        if self._z_prev is None:
+            self._repeats[:] = 0
+        else:
+            self._repeats = np.where(z == self._z_prev, self._repeats + 1, 0)
+        changed = self._repeats == 0
+        self._expected_at_change[changed] = self._expected[changed]
+        self._z_prev = z.copy()
+        moved = np.abs(self._expected - self._expected_at_change) > GATE_FLOOR * np.abs(z)
+        if not changed.any():   # every signal repeats: the source holds still, no sensor fault
+            self._repeats[:] = 0
+            return np.zeros(z.size, dtype=bool)
+        return (self._repeats >= STUCK_SAMPLES) & ((self.noise_pct >= STUCK_NOISE_PCT) | moved)
 
     def update(self, model: PhysicalLPVModel, x_meas, u, y_meas,
                restart: bool = False) -> np.ndarray:
@@ -133,10 +185,13 @@ class StateObserver:
             raise InputError(f'model has A {model.A.shape}, C {model.C.shape}; the observer '
                              f'needs A ({self.n_x}, {self.n_x}), C ({n_z}, {self.n_x})')
         z = np.concatenate((x_meas, y_meas))
-        r0 = self._noise_variance(np.concatenate((x_meas, u, y_meas)), z,
-                                  restart or self._fresh)
-        self._fresh = False
-        estimate = None if restart or self.x is None else self._filter(model, z, u, r0)
+        r0 = self._noise_variance(z)
+        gated = self._stuck(z) if self.gate_sigma > 0.0 else np.zeros(n_z, dtype=bool)
+        exempt = self._gated_run >= GATE_RELEASE_SAMPLES
+        gated &= ~exempt
+        restart = restart or self._fresh
+        estimate = None if restart or self.x is None else self._filter(model, z, u, r0,
+                                                                       gated, exempt)
         fresh = estimate is None
         if fresh:
             if self.x is not None:
@@ -144,32 +199,42 @@ class StateObserver:
             estimate = x_meas.copy()
             self.P = np.diag(r0[:self.n_x])
             self._mean_square = r0.copy()
+            gated[:] = False
+        # A gated sample's differences are no noise sample: the estimator's run starts again.
+        self._update_noise(np.concatenate((x_meas, u, y_meas)), n_z, restart or gated.any())
+        self._fresh = False
+        self._gated_run = np.where(gated, self._gated_run + 1, 0)
+        self.n_gated += gated
+        self.gated = gated
         self.x = estimate
         self._model, self._u = model, u
         n_x = self.n_x
-        residual = y_meas - (model.C[n_x:] @ estimate + model.D[n_x:] @ u + model.g[n_x:])
-        self._update_disturbance(residual, r0[n_x:], fresh)
+        expected = model.C[n_x:] @ estimate + model.D[n_x:] @ u + model.g[n_x:]
+        self._expected = np.concatenate((estimate, expected))
+        residual = y_meas - expected
+        self._update_disturbance(residual, r0[n_x:], fresh, gated[n_x:])
         self.n_updates += 1
         return estimate.copy()
 
-    def _update_disturbance(self, residual, r0, fresh: bool) -> None:
+    def _update_disturbance(self, residual, r0, fresh: bool, gated) -> None:
         """Scalar random-walk filter of each output's disturbance, walk variance matched."""
         if not fresh and disturbance_step(residual, r0, self.d, self._p_d, self._ms_d,
                                           1.0 / self.disturbance_samples,
-                                          self.process_floor ** 2):
+                                          self.process_floor ** 2, gated):
             return
         self.d = np.where(np.isfinite(residual), residual, 0.0)
         self._p_d, self._ms_d = r0.copy(), r0.copy()
 
-    def _filter(self, model: PhysicalLPVModel, z, u, r0) -> Optional[np.ndarray]:
-        """Return x(k|k), or None when the step fails (non-finite, S not positive)."""
+    def _filter(self, model: PhysicalLPVModel, z, u, r0, gated, exempt) -> Optional[np.ndarray]:
+        """Return x(k|k) (``gated`` updated in place), or None when the step fails."""
         prev = self._model
         x_new = np.empty(self.n_x)
         p_new = np.empty((self.n_x, self.n_x))
         arrays = [np.ascontiguousarray(v, dtype=np.float64) for v in (
             prev.A, prev.B, prev.f, model.C, model.D, model.g)]
         if not state_step(*arrays, self.x, self.P, self._u, u, z, r0, self._mean_square,
-                          1.0 / self.matching_samples, self.process_floor ** 2, x_new, p_new):
+                          1.0 / self.matching_samples, self.process_floor ** 2,
+                          self.gate_sigma, GATE_FLOOR, exempt, gated, x_new, p_new):
             return None
         self.P = p_new
         return x_new

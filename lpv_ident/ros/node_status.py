@@ -89,8 +89,10 @@ class PredictorStatus:
         observer = stage.observer
         if observer is not None:
             values['observer_restarts'] = observer.n_restarts
-            for name, sigma in zip(stage.observer_names, observer.noise_pct):
+            for name, sigma, gated in zip(stage.observer_names, observer.noise_pct,
+                                          observer.n_gated):
                 values[f'noise_pct.{name}'] = f'{sigma:.4g}'
+                values[f'observer_gated.{name}'] = int(gated)
         values.update({f'loss.{key}': n for key, n in stage.accounting().items()})
         if stage.stats is not None:
             for name, mean, worst in zip(stage.stats.names, stage.stats.mean_abs(),

@@ -10,6 +10,7 @@ back within 1.5x of the fault-free run 10 s after the fault ends.
 from lpv_ident.evaluation.experiment import product_config, simulate_figure3
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.identification.prediction import predict
+from lpv_ident.identification.state_observer import StateObserver
 import numpy as np
 import pytest
 
@@ -73,3 +74,36 @@ def test_faults_are_flagged_not_learned_and_recovered_from(flights, noisy, fault
     after = (data.t_s >= t1 + 10.0) & (data.t_s < t1 + 15.0)
     ratio = np.nanmean(errors[after]) / np.nanmean(clean_errors[after])
     assert ratio <= 1.5, ratio
+
+
+@pytest.mark.parametrize('noisy, fault', [
+    (False, ('offset', 60.0, 65.0)), (True, ('offset', 60.0, 65.0)),
+    (True, ('stuck', 60.0, 70.0)),
+])
+def test_the_filtered_start_leaves_a_faulty_sensor_out(flights, noisy, fault):
+    # The predictor's default start (state observer and output disturbance) on the faulty
+    # P3: forecasts follow the engine, not the sensor; without the observer's gate they would.
+    data = flights[noisy]
+    kind, t0, t1 = fault
+    y = data.y_meas.copy()
+    window = (data.t_s >= t0) & (data.t_s < t1)
+    y[window, 0] = y[window, 0] * 0.5 if kind == 'offset' else y[np.argmax(window), 0]
+    ident = MLOSELM(product_config(data))
+    observers = (StateObserver(2, 1, 2), StateObserver(2, 1, 2, gate_sigma=0.0))
+    worst = np.zeros((2, 4))
+    for k in range(data.n):
+        model = ident.step(k, data.x_meas[k], data.u_meas[k], y[k],
+                           t_s=float(data.t_s[k])).model
+        for i, observer in enumerate(observers):
+            x0 = observer.update(model.to_physical(), data.x_meas[k], data.u_meas[k], y[k])
+            if window[k] and k + 5 < data.n:
+                forecast = predict(model, x0, 5, u_future=data.u_true[k:k + 6],
+                                   output_offset=observer.disturbance).y[-1]
+                error = np.abs(forecast / data.y_full_true[k + 5] - 1.0) * 100
+                worst[i] = np.maximum(worst[i], error)
+    gated, ungated = worst
+    assert gated[2] < 1.0 and gated[0] < 0.25, gated           # P3, ng within 1 / 0.25 %
+    if kind == 'offset':   # the gate is what does it (a stuck P3 in a hold barely misleads)
+        assert ungated.max() > 2 * gated.max(), (gated, ungated)
+    assert observers[0].n_gated[2] >= window.sum() - 51
+    assert observers[0].n_gated[[0, 1, 3]].sum() == 0

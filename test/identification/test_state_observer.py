@@ -145,3 +145,48 @@ def test_the_output_disturbance_takes_up_a_wrong_output_equation():
             assert np.all(np.abs(observer.disturbance - residual) < 1e-5 * y[k])
     observer.reset()
     np.testing.assert_array_equal(observer.disturbance, np.zeros(2))
+
+
+def run_faulty(y_m, x_m, u_m, **kwargs):
+    """Run the observer on PLANT; return it and the state estimates."""
+    observer = StateObserver(2, 1, 2, **kwargs)
+    return observer, np.array([observer.update(PLANT, x_m[k], u_m[k], y_m[k])
+                               for k in range(len(x_m))])
+
+
+def test_a_faulty_sensor_is_left_out_not_followed():
+    x, u, y, x_m, u_m, y_m = simulate()
+    _, clean = run_faulty(y_m, x_m, u_m)
+    base_error = np.abs(clean[1000:1200, 0] - x[1000:1200, 0]).max()
+    for kind in ('offset', 'stuck'):
+        faulty = y_m.copy()
+        faulty[1000:1200, 0] = 0.7 * y_m[1000:1200, 0] if kind == 'offset' else y_m[1000, 0]
+        observer, estimate = run_faulty(faulty, x_m, u_m)
+        expected_gated = 200 if kind == 'offset' else 200 - 50   # stuck: after 50 repeats
+        assert observer.n_gated[2] == expected_gated, (kind, observer.n_gated)
+        assert observer.n_gated[[0, 1, 3]].sum() == 0
+        # The state does not follow the faulty P3 (a little more error while it is out)...
+        error = np.abs(estimate[1000:1200, 0] - x[1000:1200, 0]).max()
+        assert error < 3 * base_error + 0.2 * NOISE * x[1000, 0], (kind, error, base_error)
+        # ...nor does the disturbance added to the P3 forecast, and it is over afterwards.
+        _, ungated = run_faulty(faulty, x_m, u_m, gate_sigma=0.0)
+        assert np.abs(estimate[1000:1200, 0] - x[1000:1200, 0]).max() <= np.abs(
+            ungated[1000:1200, 0] - x[1000:1200, 0]).max()
+        np.testing.assert_allclose(estimate[1600:], clean[1600:], rtol=2 * NOISE)
+
+
+def test_a_lasting_change_is_accepted_after_the_release_time_and_a_still_source_is_no_fault():
+    x, u, y, x_m, u_m, y_m = simulate(n=1500)
+    faulty = y_m.copy()
+    faulty[600:, 0] *= 0.9   # recalibrated, for good
+    observer, _ = run_faulty(faulty, x_m, u_m)
+    assert observer.n_gated[2] == 500   # then taken as real
+    assert not observer.gated.any()
+    # Every signal repeating (a source at rest, a paused simulation) is not a stuck sensor.
+    still = StateObserver(2, 1, 2)
+    for k in range(300):
+        j = min(k, 100)
+        still.update(PLANT, x_m[j], u_m[j], y_m[j])
+    assert still.n_gated.sum() == 0
+    observer, _ = run_faulty(faulty, x_m, u_m, gate_sigma=0.0)
+    assert observer.n_gated.sum() == 0
