@@ -43,40 +43,27 @@ def _cholesky_solve(s, rhs, out):
 
 
 @njit(cache=True)
-def _sandwich(a, p):
-    """Return a p a' (small square matrices)."""
-    n = a.shape[0]
-    ap = np.zeros((n, n))
-    for i in range(n):
-        for j in range(n):
-            for k in range(n):
-                ap[i, j] += a[i, k] * p[k, j]
-    out = np.zeros((n, n))
-    for i in range(n):
-        for j in range(n):
-            for k in range(n):
-                out[i, j] += ap[i, k] * a[j, k]
+def _product(a, b, transpose_b):
+    """Return a b (or a b' with ``transpose_b``) of small matrices, loops written out."""
+    rows, inner = a.shape
+    cols = b.shape[0] if transpose_b else b.shape[1]
+    out = np.zeros((rows, cols))
+    for i in range(rows):
+        for j in range(cols):
+            for k in range(inner):
+                out[i, j] += a[i, k] * (b[j, k] if transpose_b else b[k, j])
     return out
 
 
 @njit(cache=True)
 def _covariances(c, apa, r0, mean_square, floor2, n):
     """Return P- (Q matched), C P- and S = C P- C' + R (output error matched) for this step."""
-    m = c.shape[0]
     p_prior = apa.copy()
     for i in range(n):
         p_prior[i, i] += max(floor2 * r0[i], mean_square[i] - r0[i] - apa[i, i])
-    cp = np.zeros((m, n))
-    for i in range(m):
-        for j in range(n):
-            for k in range(n):
-                cp[i, j] += c[i, k] * p_prior[k, j]
-    s = np.zeros((m, m))
-    for i in range(m):
-        for j in range(m):
-            for k in range(n):
-                s[i, j] += cp[i, k] * c[j, k]
-    for i in range(m):
+    cp = _product(c, p_prior, False)
+    s = _product(cp, c, True)
+    for i in range(c.shape[0]):
         s[i, i] += r0[i] if i < n else max(r0[i], mean_square[i] - s[i, i])
     return p_prior, cp, s
 
@@ -102,7 +89,7 @@ def state_step(a, b, f, c, d, g, x, p, u_prev, u, z, r0, mean_square, weight, fl
             x_prior[i] += a[i, j] * x[j]
         for j in range(u_prev.size):
             x_prior[i] += b[i, j] * u_prev[j]
-    apa = _sandwich(a, p)
+    apa = _product(_product(a, p, False), a, True)
     innovation = z - g
     for i in range(m):
         for j in range(n):
