@@ -4,7 +4,9 @@ Offline identification: run MLOS-ELM over recorded or simulated samples and repo
 ``identify_offline`` reads samples from a CSV file (one column per signal, named as in the
 identifier configuration) or simulates them with the engine simulator, runs the identifier
 sample by sample exactly as online, and prints the a-priori one-step errors (Eq. 15) and the
-k+p prediction errors (Eq. 20 with the recorded future inputs) per output. It can also print
+k+p prediction errors (Eq. 20 with the recorded future inputs) per output, the forecasts
+starting where the predictor's do (``--start-state``: the state observer's estimate by
+default, or the measured state). It can also print
 normalization ranges derived from the data, save the identifier state and all models.
 """
 
@@ -18,6 +20,7 @@ from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.prediction import predict
+from lpv_ident.identification.state_observer import StateObserver
 from lpv_ident.utils.resources import config_dir
 from lpv_ident.utils.validation import InputError
 import numpy as np
@@ -52,9 +55,14 @@ def simulate(scenario: str, altitude_m: float, noise: bool, seed: int) -> Dict[s
 
 
 def identify(config: IdentifierConfig, data: Dict[str, np.ndarray], horizon: int,
-             truth: Optional[Dict[str, np.ndarray]] = None) -> dict:
+             truth: Optional[Dict[str, np.ndarray]] = None,
+             start_state: str = 'filtered') -> dict:
     """
     Run MLOS-ELM over ``data`` and score it; ``truth`` (noise-free values) is the reference.
+
+    Forecasts start from the :class:`StateObserver` estimate with its output disturbance
+    (``start_state`` 'filtered', restarted after a rejected sample or an index gap, as in the
+    predictor) or from the measured state ('measured').
 
     Returns the identifier, the a-priori one-step errors and the k+horizon prediction errors
     as :class:`lpv_ident.evaluation.metrics.ErrorStats` over the output y = [x, outputs].
@@ -64,12 +72,22 @@ def identify(config: IdentifierConfig, data: Dict[str, np.ndarray], horizon: int
     u = np.c_[[data[n] for n in config.input_names]].T
     y = np.c_[[data[n] for n in config.output_names]].T
     y_true = np.c_[[truth[n] for n in config.state_names + config.output_names]].T
+    if start_state not in ('filtered', 'measured'):
+        raise InputError(f"start_state must be 'filtered' or 'measured', got {start_state!r}")
     ident = MLOSELM(config)
-    models = []
+    observer = StateObserver(ident.nx, len(config.input_names), len(config.output_names))
+    models, starts = [], []
     prior, target = [], []
+    last = None
     for i, k in enumerate(data['k']):
         result = ident.step(int(k), x[i], u[i], y[i])
         models.append(result.model if result.accepted else None)
+        starts.append((x[i], None))
+        if result.model is not None and result.accepted and start_state == 'filtered':
+            x0 = observer.update(result.model.to_physical(), x[i], u[i], y[i],
+                                 restart=last is None or int(k) != last + 1)
+            starts[-1] = (x0, observer.disturbance)
+            last = int(k)
         if result.error_pct is not None:
             prior.append(result.y_prior)
             # The a-priori output predicts [x(k), y(k-1)]: compare with the true values.
@@ -80,7 +98,9 @@ def identify(config: IdentifierConfig, data: Dict[str, np.ndarray], horizon: int
     for i in range(len(models) - horizon):
         if models[i] is None or data['k'][i + horizon] != data['k'][i] + horizon:
             continue
-        forecast = predict(models[i], x[i], horizon, u_future=u[i:i + horizon + 1])
+        x0, offset = starts[i]
+        forecast = predict(models[i], x0, horizon, u_future=u[i:i + horizon + 1],
+                           output_offset=offset)
         predicted.append(forecast.y[horizon])
         actual.append(y_true[i + horizon])
     ahead = error_stats(np.array(predicted), np.array(actual), names) if predicted else None
@@ -123,6 +143,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                         default=config_dir() / 'identifier.yaml')
     parser.add_argument('--mode', choices=['paper', 'robust'], help='override the mode')
     parser.add_argument('--horizon', type=int, default=5, help='p of the k+p prediction')
+    parser.add_argument('--start-state', choices=['filtered', 'measured'], default='filtered',
+                        help="forecast start: the predictor's state observer (default) or the "
+                             'measured state (Eq. 20)')
     parser.add_argument('--ranges-from-data', action='store_true',
                         help='take the Eq. 5 ranges from the data itself (as the paper does; '
                              'not causal)')
@@ -150,7 +173,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.ranges_from_data:
             norm = Normalizer.from_data(names, np.c_[[data[n] for n in names]].T, 0.0)
             config = config.with_ranges(norm)
-        report = identify(config, data, args.horizon, truth)
+        report = identify(config, data, args.horizon, truth, args.start_state)
     except (InputError, OSError) as exc:
         print(f'identify_offline: error: {exc}', file=sys.stderr)
         return 2
@@ -164,8 +187,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     reference = 'noise-free simulator values' if truth is not None else 'the recorded values'
     print(format_stats(f'a-priori one-step error (Eq. 15) against {reference}',
                        report['one_step']))
-    print(format_stats(f'k+{args.horizon} prediction error (Eq. 20, recorded inputs)',
-                       report['ahead']))
+    print(format_stats(f'k+{args.horizon} prediction error (Eq. 20, recorded inputs, '
+                       f'{args.start_state} start)', report['ahead']))
     if args.save_state:
         ident.save(args.save_state)
         print(f'identifier state written to {args.save_state}')

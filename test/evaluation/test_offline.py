@@ -76,3 +76,25 @@ def test_simulated_run_uses_noise_free_truth(capsys):
     ahead = out.split('k+5 prediction error')[1]
     values = [float(v) for line in ahead.splitlines()[2:6] for v in line.split()[1:]]
     assert len(values) == 12 and all(np.isfinite(values))
+
+
+def test_the_filtered_start_is_the_default_and_what_it_costs_on_fuel_steps(capsys):
+    # Noisy fuel steps at hover: the filtered states are 3x better; the output disturbance
+    # follows the steps' output transients with a lag, which costs the P3 / T44 averages up to
+    # 2x (0.027 against 0.017 %), the price of its gain at the ramp ends (docs/identifier.md).
+    means = {}
+    for start in ('filtered', 'measured'):
+        assert offline.main(['--scenario', 'fuel_steps', '--noise', '--seed', '3',
+                             '--start-state', start]) == 0
+        out = capsys.readouterr().out
+        assert f'{start} start' in out
+        ahead = out.split('k+5 prediction error')[1]
+        means[start] = {line.split()[0]: float(line.split()[1])
+                        for line in ahead.splitlines()[2:6]}
+    for name in ('ng_pct', 'np_pct'):
+        assert means['filtered'][name] < 0.33 * means['measured'][name], means
+    for name in ('p3_kpa', 't44_k'):
+        assert means['filtered'][name] < 2.0 * means['measured'][name], means
+        assert means['filtered'][name] < 0.05, means
+    assert offline.main(['--scenario', 'fuel_steps']) == 0
+    assert 'filtered start' in capsys.readouterr().out
