@@ -16,7 +16,7 @@ import sys
 from typing import Dict, List, Optional
 
 from lpv_ident.evaluation.metrics import error_stats
-from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.config import IdentifierConfig, MODES
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.prediction import predict
@@ -141,7 +141,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--seed', type=int, default=0, help='noise seed')
     parser.add_argument('--params-file', type=Path,
                         default=config_dir() / 'identifier.yaml')
-    parser.add_argument('--mode', choices=['paper', 'robust'], help='override the mode')
+    parser.add_argument('--mode', choices=list(MODES), help='override the mode')
     parser.add_argument('--horizon', type=int, default=5, help='p of the k+p prediction')
     parser.add_argument('--start-state', choices=['filtered', 'measured'], default='filtered',
                         help="forecast start: the predictor's state observer (default) or the "

@@ -98,3 +98,13 @@ def test_the_filtered_start_is_the_default_and_what_it_costs_on_fuel_steps(capsy
         assert means['filtered'][name] < 0.05, means
     assert offline.main(['--scenario', 'fuel_steps']) == 0
     assert 'filtered start' in capsys.readouterr().out
+
+
+def test_the_mode_override_offers_the_modes_there_are(capsys):
+    assert offline.main(['--scenario', 'fuel_steps', '--mode', 'paper',
+                         '--start-state', 'measured']) == 0
+    assert 'MLOS-ELM (paper mode' in capsys.readouterr().out
+    with pytest.raises(SystemExit) as stop:
+        offline.main(['--mode', 'robust'])
+    assert stop.value.code == 2
+    assert "invalid choice: 'robust'" in capsys.readouterr().err
