@@ -97,8 +97,9 @@ def noise_floor_pct(x_true: np.ndarray, x_meas: np.ndarray, y_true: np.ndarray,
     x_meas(k) instead of x_true(k): the start error of NG and NP (the heat-sink lag is not
     measured, so not perturbed) propagated over ``horizon`` steps through the linearization at
     the nearest trim speed: e(k+p) = C expm(A p T) dx(k), relative to y_true(k+p). Rows are
-    the instants k+p (the first ``horizon`` rows are NaN). No model can do better under the
-    Table 1 protocol unless it under-reacts to its start state.
+    the instants k+p (the first ``horizon`` rows are NaN). No model forecasting from the
+    measured state (Eq. 20) can do better unless it under-reacts to its start state; a
+    filtered start (the predictor's StateObserver) is not bound by it.
     """
     from scipy.linalg import expm
     n = x_true.shape[0]
