@@ -48,7 +48,7 @@ from typing import Optional
 
 from lpv_ident.identification.lpv_model import PhysicalLPVModel
 from lpv_ident.identification.observer_kernels import disturbance_step, state_step
-from lpv_ident.identification.product_kernels import update_noise_level
+from lpv_ident.identification.product_kernels import C_NOISE_N, C_NOISE_RUN, update_noise_level
 from lpv_ident.utils.validation import as_array, as_scalar, InputError
 import numpy as np
 
@@ -94,7 +94,7 @@ class StateObserver:
         # Noise estimator memory: raw(k-1), raw(k-2), sigma per measured signal, counters.
         self._o_raw, self._o_raw2, self._o_level = 0, n_raw, 2 * n_raw
         self._o_cnt = 2 * n_raw + n_z
-        self._noise = np.zeros(self._o_cnt + 9)
+        self._noise = np.zeros(self._o_cnt + max(C_NOISE_N, C_NOISE_RUN) + 1)
         self.n_restarts = 0
         self.n_updates = 0
         self.x: Optional[np.ndarray] = None
