@@ -73,7 +73,10 @@ def test_ctrl_c_stops_the_launched_suite_cleanly(ros, tmp_path, moment):
                 time.sleep(0.05)
             time.sleep(0.5)
         else:
-            probe.spin_until(lambda: len(forecasts) >= 100, timeout=90, what='100 forecasts')
+            # 110 forecasts seen here: the recorder, which gets the samples on its own, has
+            # had 0.1 s (10 samples at speed_up 2) to store the 100th (seen once: 99 stored
+            # when Ctrl-C followed the 100th forecast at once on a loaded CI machine)
+            probe.spin_until(lambda: len(forecasts) >= 110, timeout=90, what='110 forecasts')
         job.send(signal.SIGINT)                  # Ctrl-C in the launching terminal
         assert job.wait(timeout=60) == 0, job.output
         assert_every_process_finished_cleanly(job.output)
