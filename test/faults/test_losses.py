@@ -17,6 +17,7 @@ from sample_rows import ROW_NAMES
 from sensor_msgs.msg import JointState
 
 BURST = 4000
+ATTEMPTS = 3
 
 
 def settled(s, reports: int = 3):
@@ -54,24 +55,31 @@ def test_a_burst_through_a_keep_last_publisher_loses_nothing_silently(tmp_path):
         s.probe.wait_subscribers(burst_pub, 2)
         # BURST samples, then one more once the burst is over: a loss is counted when a
         # later sample shows the gap, and samples lost at the very end of a stream show
-        # none until the stream goes on (seen once: the predictor missed the last 16).
-        rows = engine_like_rows(BURST + 1, seed=41)
+        # none until the stream goes on (seen once: the predictor missed the last 16). A
+        # burst that happens to lose nothing (seen once on a busy CI machine: the probe
+        # published slowly enough) is followed by another, up to three.
+        rows = engine_like_rows(20 + ATTEMPTS * (BURST + 1), seed=41)
         messages = [sample_message(k, row, stream_id=1) for k, row in enumerate(rows)]
         for msg in messages[:20]:
             burst_pub.publish(msg)
             s.probe.executor.spin_once(timeout_sec=0.005)
         s.probe.spin_until(lambda: len(s.models) >= 19, what='the first models')
-        for msg in messages[20:BURST]:   # as fast as publish() goes: the 50 kept are overwritten
-            burst_pub.publish(msg)
-        s.probe.spin_until(settled(s), timeout=120, what='the nodes settled after the burst')
-        burst_pub.publish(messages[BURST])
-        s.probe.spin_until(settled(s), timeout=120, what='the nodes settled')
+        sent = 20
+        for _ in range(ATTEMPTS):
+            for msg in messages[sent:sent + BURST]:   # as fast as publish() goes: the 50 kept
+                burst_pub.publish(msg)                # are overwritten
+            s.probe.spin_until(settled(s), timeout=120, what='the nodes settled after the burst')
+            burst_pub.publish(messages[sent + BURST])
+            sent += BURST + 1
+            s.probe.spin_until(settled(s), timeout=120, what='the nodes settled')
+            if int(s.diagnostics_of('identifier')['samples_missing']) > 0:
+                break
         ident, pred = s.diagnostics_of('identifier'), s.diagnostics_of('predictor')
         received, missing = int(ident['messages']), int(ident['samples_missing'])
         assert missing > 0 and int(ident['largest_gap']) > 0, 'the burst lost nothing'
-        assert received + missing == BURST + 1, ident
+        assert received + missing == sent, ident
         assert sum(int(pred[f'loss.{key}']) for key in (
-            'samples', 'samples_missing', 'samples_rejected', 'samples_held')) == BURST + 1, pred
+            'samples', 'samples_missing', 'samples_rejected', 'samples_held')) == sent, pred
         got = int(pred['loss.models_received'])
         assert got <= int(ident['models'])   # the rest lost in transit: the runner shows it
         assert got == (int(pred['loss.forecasts']) + int(pred['loss.models_dropped'])
