@@ -97,16 +97,25 @@ def test_engines_2_launches_a_fleet_whose_two_engines_both_get_their_models(ros)
     probe = Probe(ros.domain_id)
     try:
         # Transient local: the models reach this probe whenever it matches the publishers.
+        # stop_at_end:=false keeps the nodes up until this probe has them all (seen once on
+        # a loaded CI machine: a 0.2 s flight ended, and the launch with it, before the probe
+        # had discovered the identifier, so its models were gone with the process).
         models = {e: probe.collect(Float64MultiArray, f'{e}/model', MODEL_SUB_QOS)
                   for e in ('engine01', 'engine02')}
-        job = ros.start(*LAUNCH, 'engines:=2', 'duration:=2.0', 'speed_up:=10.0')
-        assert job.wait(timeout=120) == 0, job.output
+        job = ros.start(*LAUNCH, 'engines:=2', 'duration:=2.0', 'speed_up:=10.0',
+                        'stop_at_end:=false', tty=True)
+        # 2 s of flight: samples k = 0..100, a model of each.
+        try:
+            probe.spin_until(lambda: all(len(m) >= 101 for m in models.values()), timeout=120,
+                             what='101 models of each engine')
+        except AssertionError as exc:
+            raise AssertionError(f'{exc}: got {[len(m) for m in models.values()]}\n'
+                                 f'{job.output}') from None
+        job.send(signal.SIGINT)                  # Ctrl-C in the launching terminal
+        assert job.wait(timeout=60) == 0, job.output
         for process in ('fleet_identifier-1', 'fleet_predictor-2', 'fleet_simulator-3'):
             assert f'[INFO] [{process}]: process has finished cleanly' in job.output, job.output
         assert clean_output(job.output) == [], job.output
-        # 2 s of flight: samples k = 0..100, a model of each.
-        probe.spin_until(lambda: all(len(m) == 101 for m in models.values()), timeout=20,
-                         what='101 models of each engine')
         decoded = {e: [decode_model(m) for m in ms] for e, ms in models.items()}
         for engine_models in decoded.values():
             assert [m.k for m in engine_models] == list(range(101))
