@@ -23,6 +23,7 @@ from lpv_ident.utils.validation import InputError
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.serde import SerdeError
 from rosbags.typesys import get_typestore, Stores
 
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
@@ -81,8 +82,15 @@ def type_hash(msgtype: str) -> str:
 
 
 def deserialize(rawdata: bytes, msgtype: str) -> object:
-    """Decode CDR bytes into a rosbags message object (same field names as the ROS message)."""
-    return _TYPESTORE.deserialize_cdr(rawdata, msgtype)
+    """
+    Decode CDR bytes into a rosbags message object (same field names as the ROS message).
+
+    Bytes that are no ``msgtype`` raise ValueError.
+    """
+    try:
+        return _TYPESTORE.deserialize_cdr(rawdata, msgtype)
+    except SerdeError as exc:
+        raise ValueError(str(exc)) from None
 
 
 def serialize(message: object, msgtype: str) -> bytes:

@@ -142,7 +142,8 @@ def report_table(reports: Sequence[BagReport], wall_s: float, jobs: int) -> str:
 
 #: Options of either replay that take a value (``--jobs 2``), so that the value is no path.
 VALUE_OPTIONS = frozenset(('--jobs', '--params-file', '--node-params-file', '--state-dir',
-                           '--state-file', '--sample-topic', '--model-topic', '--horizon'))
+                           '--state-file', '--sample-topic', '--model-topic', '--horizon',
+                           '--predictor-params-file', '--start-state', '--error-topic'))
 
 
 def _positional(argv: List[str]) -> List[str]:
@@ -184,7 +185,8 @@ def main(argv=None) -> int:
         return 2
     start = time.perf_counter()
     reports = replay_all(bags, args.jobs, args.params_file or None, args.state_dir or None,
-                         args.horizon, args.node_params_file or None)
+                         5 if args.horizon is None else args.horizon,
+                         args.node_params_file or None)
     print(report_table(reports, time.perf_counter() - start, max(1, min(args.jobs,
                                                                         len(bags)))))
     if any(r.problem for r in reports):

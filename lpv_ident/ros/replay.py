@@ -5,18 +5,24 @@ The samples of the bag's sample topic are decoded (rosbags, no ROS needed) and h
 order, to the same :class:`~lpv_ident.ros.stages.IdentifierStage` and
 :class:`~lpv_ident.ros.stages.PredictorStage` the nodes run. For the same configuration (or
 restored state) and the same samples in the same order the models are bit-identical to the
-live ones; :func:`compare_models` checks that against the bag's model topic.
+live ones; :func:`compare_models` checks that against the bag's model topic. With the live
+predictor's parameters (``--predictor-params-file``, its ``horizon``, ``window``,
+``start_state`` and observer settings) the forecast errors are bit-identical too, and
+:func:`compare_forecast_errors` checks them against the bag's ``forecast_error`` topic when it
+was recorded.
 
 Command line (``replay_bag``)::
 
     python -m lpv_ident.ros.replay BAG [--params-file config/identifier.yaml] [--state-file S]
         [--node-params-file config/identifier_node.yaml] [--sample-topic /sample]
-        [--model-topic /model] [--horizon 5]
+        [--model-topic /model] [--predictor-params-file config/predictor.yaml]
+        [--horizon P] [--start-state filtered|measured] [--error-topic /forecast_error]
 
 Exit status: 0 when at least one model was compared and every compared model is
-bit-identical (and none is only in the bag); 1 when it compared nothing or found a
-difference (a recorded model that does not decode counts as one); 2 when the bag or the
-state file is damaged or missing (one line says which).
+bit-identical (and none is only in the bag), and so is every recorded forecast error the
+replay made too; 1 when it compared nothing or found a difference (a recorded model that does
+not decode counts as one); 2 when the bag, the state file or a params file is damaged or
+missing (one line says which).
 """
 
 import argparse
@@ -31,9 +37,10 @@ from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import bag
 from lpv_ident.ros.cdr import MultiArrayReader
 from lpv_ident.ros.model_codec import encode_model, SerializedModelDecoder
+from lpv_ident.ros.sample_codec import SAMPLE_INDEX
 from lpv_ident.ros.sample_serialized import SerializedSampleDecoder
 from lpv_ident.ros.sequence_guard import GuardSettings
-from lpv_ident.ros.stages import ErrorStats, IdentifierStage, PredictorStage
+from lpv_ident.ros.stages import ErrorStats, IdentifierStage, PredictorStage, START_STATES
 from lpv_ident.utils.params_file import load_ros_parameters
 from lpv_ident.utils.validation import InputError
 import numpy as np
@@ -48,6 +55,8 @@ class ReplayResult:
 
     sample_topic: str
     models: Dict[int, np.ndarray] = field(default_factory=dict)
+    #: ``{k: [horizon, error % of every output]}`` of each scored forecast (with the models).
+    forecast_errors: Dict[int, np.ndarray] = field(default_factory=dict)
     n_samples: int = 0
     n_rejected: int = 0
     n_forecasts: int = 0
@@ -67,15 +76,20 @@ def find_topic(path, msgtype: str, suffix: str) -> str:
 
 
 def replay(path, stage: IdentifierStage, horizon: int = 5,
-           sample_topic: Optional[str] = None, keep_models: bool = True) -> ReplayResult:
+           sample_topic: Optional[str] = None, keep_models: bool = True,
+           predictor: Optional[PredictorStage] = None) -> ReplayResult:
     """
-    Run ``stage`` (and a predictor of ``horizon``) over the samples of the bag at ``path``.
+    Run ``stage`` and ``predictor`` over the samples of the bag at ``path``.
 
-    ``keep_models`` keeps every model's message data (``result.models``), to compare with the
-    recorded ones; without it the models are not encoded at all.
+    ``predictor`` defaults to a :class:`PredictorStage` of ``horizon`` with the predictor
+    node's defaults (:func:`predictor_stage` builds one from a params file). ``keep_models``
+    keeps every model's message data (``result.models``) and every forecast error
+    (``result.forecast_errors``), to compare with the recorded ones; without it the models are
+    not encoded at all.
     """
     topic = sample_topic or find_topic(path, JOINT_STATE, 'sample')
-    predictor = PredictorStage(horizon=horizon, guard=stage.guard.settings)
+    if predictor is None:
+        predictor = PredictorStage(horizon=horizon, guard=stage.guard.settings)
     result = ReplayResult(sample_topic=topic)
     stage.warm_up()
     start = time.perf_counter()
@@ -89,12 +103,17 @@ def replay(path, stage: IdentifierStage, horizon: int = 5,
         for item in (*out.released, out):
             if not item.accepted:
                 continue
-            predictor.add_sample(item.sample)
+            errors = predictor.add_sample(item.sample)[1]
             if item.model is not None:
                 if keep_models:
                     result.models[item.model.k] = encode_model(item.model)[1]
                 # The predictor node sees the decoded message; decoding is exact (model_codec).
-                predictor.add_model(item.model)
+                errors += predictor.add_model(item.model)[1]
+            if keep_models:
+                for error in errors:
+                    # what the node's forecast_error message carries after sample_index
+                    result.forecast_errors[error.k] = np.array([float(error.horizon),
+                                                                *error.error_pct])
     result.elapsed_s = time.perf_counter() - start
     result.n_rejected = sum(stage.rejected.values())
     result.n_forecasts = predictor.n_forecasts
@@ -122,6 +141,32 @@ def recorded_models(path, model_topic: Optional[str] = None) -> RecordedModels:
     return models
 
 
+def recorded_forecast_errors(path, error_topic: Optional[str] = None) -> RecordedModels:
+    """
+    Return ``{k: [horizon, error % ...]}`` of the bag's forecast error messages.
+
+    ``{}`` when the bag has no forecast error topic (and none was named). A message whose
+    first two fields are not ``sample_index`` and ``horizon`` counts as undecodable.
+    """
+    if error_topic is None:
+        found = [t for t, kind in bag.bag_topics(path).items()
+                 if kind == JOINT_STATE and t.rsplit('/', 1)[-1] == 'forecast_error']
+        if len(found) != 1:
+            return RecordedModels()
+        error_topic = found[0]
+    errors = RecordedModels()
+    for message in bag.read_messages(path, topics=[error_topic]):
+        try:
+            msg = bag.deserialize(message.rawdata, JOINT_STATE)
+            if list(msg.name[:2]) != [SAMPLE_INDEX, 'horizon']:
+                raise ValueError(f'fields {list(msg.name[:2])}')
+            values = np.asarray(msg.position, dtype=float)
+            errors[int(values[0])] = values[1:].copy()
+        except (ValueError, IndexError, TypeError):
+            errors.undecodable += 1
+    return errors
+
+
 def compare_models(replayed: Dict[int, np.ndarray], recorded: Dict[int, np.ndarray]) -> dict:
     """Count models identical bit for bit, different, and present on one side only."""
     common = sorted(set(replayed) & set(recorded))
@@ -144,6 +189,32 @@ def guard_settings(node_params_file: Optional[str]) -> GuardSettings:
                          resync_samples=params.get('resync_samples', defaults.resync_samples))
 
 
+def predictor_stage(params_file: Optional[str], guard: GuardSettings,
+                    horizon: Optional[int] = None, start_state: Optional[str] = None
+                    ) -> PredictorStage:
+    """
+    Build the predictor stage as the predictor node does from its params file (or defaults).
+
+    ``horizon`` and ``start_state``, when given, override the file's values. The sequence
+    guard is the identifier's (the replay feeds the predictor the samples it accepted).
+    """
+    params = {}
+    if params_file:
+        if not Path(params_file).is_file():
+            raise InputError(f'predictor params file {params_file} does not exist')
+        params = load_ros_parameters(params_file, 'predictor')
+    known = {'horizon': 'horizon', 'window': 'window', 'start_state': 'start_state',
+             'observer_matching_samples': 'matching_samples',
+             'observer_process_floor': 'process_floor',
+             'observer_disturbance_samples': 'disturbance_samples'}
+    settings = {argument: params[name] for name, argument in known.items() if name in params}
+    if horizon is not None:
+        settings['horizon'] = horizon
+    if start_state is not None:
+        settings['start_state'] = start_state
+    return PredictorStage(guard=guard, **settings)
+
+
 def make_stage(params_file: Optional[str], state_file: Optional[str],
                guard: Optional[GuardSettings] = None) -> IdentifierStage:
     """Build the identifier stage from a restored state, or from a params file / defaults."""
@@ -160,7 +231,8 @@ def add_stage_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--node-params-file',
                         default=str(Path('config') / 'identifier_node.yaml'),
                         help='identifier node parameters: the sequence guard bounds')
-    parser.add_argument('--horizon', type=int, default=5)
+    parser.add_argument('--horizon', type=int, default=None,
+                        help="forecast steps (default: the predictor params file's, else 5)")
 
 
 def main(argv=None) -> int:
@@ -172,13 +244,25 @@ def main(argv=None) -> int:
                         help='start from this saved identifier state instead')
     parser.add_argument('--sample-topic', default=None)
     parser.add_argument('--model-topic', default=None)
+    default_predictor = Path('config') / 'predictor.yaml'
+    parser.add_argument('--predictor-params-file',
+                        default=str(default_predictor) if default_predictor.is_file() else '',
+                        help='predictor node parameters (those of the live run): horizon, '
+                             'window, start_state, observer settings')
+    parser.add_argument('--start-state', choices=START_STATES, default=None,
+                        help="the forecasts' start (default: the predictor params file's)")
+    parser.add_argument('--error-topic', default=None,
+                        help="recorded forecast errors (default: the bag's .../forecast_error)")
     args = parser.parse_args(argv)
     try:
         guard = guard_settings(args.node_params_file)
         stage = make_stage(args.params_file, args.state_file, guard)
+        predictor = predictor_stage(args.predictor_params_file, stage.guard.settings,
+                                    args.horizon, args.start_state)
         # Models up to the restored state's last sample predate the replay: not compared.
         restored_k = stage.guard.last_k if args.state_file else None
-        result = replay(args.bag, stage, args.horizon, args.sample_topic)
+        result = replay(args.bag, stage, predictor.horizon, args.sample_topic,
+                        predictor=predictor)
     except (InputError, OSError) as exc:
         print(f'replay_bag: {exc}', file=sys.stderr)
         return 2
@@ -188,7 +272,8 @@ def main(argv=None) -> int:
           f'{result.n_rejected} rejected, {result.n_forecasts} forecasts, '
           f'{result.n_errors} scored')
     if result.errors is not None:
-        print(f'k+{args.horizon} forecast error (relative, %):')
+        print(f'k+{predictor.horizon} forecast error (relative, %), start state '
+              f'{predictor.start_state}:')
         print(result.errors.table())
     try:
         recorded = recorded_models(args.bag, args.model_topic)
@@ -209,11 +294,34 @@ def main(argv=None) -> int:
     if not cmp['compared']:
         print('nothing was compared')
         return 1
+    status = 0
     if cmp['different'] or cmp['undecodable'] or cmp['only_recorded']:
         shown = cmp['different'][:5] or cmp['only_recorded'][:5]
         print(f'DIFFERENCE: the replay does not reproduce the recorded models (k {shown} ...)')
-        return 1
-    return 0
+        status = 1
+    try:
+        recorded_errors = recorded_forecast_errors(args.bag, args.error_topic)
+    except bag.BagError as exc:
+        print(f'replay_bag: {exc}', file=sys.stderr)
+        return 2
+    if restored_k is not None:
+        for k in [k for k in recorded_errors if k <= restored_k]:
+            del recorded_errors[k]
+    if not recorded_errors and not recorded_errors.undecodable:
+        print('no recorded forecast errors to compare with')
+        return status
+    # A recording may start or stop mid-run: errors only one side has are counted, not faults.
+    errors = compare_models(result.forecast_errors, recorded_errors)
+    print(f'forecast errors compared with the bag: {errors["identical"]}/{errors["compared"]} '
+          f'bit-identical, {len(errors["different"])} different, {errors["undecodable"]} '
+          f'undecodable, {len(errors["only_recorded"])} only in the bag, '
+          f'{len(errors["only_replayed"])} only replayed')
+    if errors['different'] or errors['undecodable'] or not errors['compared']:
+        print('DIFFERENCE: the replay does not reproduce the recorded forecast errors (k '
+              f'{errors["different"][:5]} ...); were the predictor parameters those of the '
+              'live run?')
+        status = 1
+    return status
 
 
 if __name__ == '__main__':

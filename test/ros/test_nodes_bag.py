@@ -14,7 +14,8 @@ pytestmark = pytest.mark.ros
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_record_then_replay_reproduces_the_live_models(tmp_path, storage):
+def test_record_then_replay_reproduces_the_live_models_and_forecast_errors(
+        tmp_path, storage, capsys):
     bag_path = tmp_path / 'run'
     s = Suite(tmp_path)
     try:
@@ -70,6 +71,20 @@ def test_record_then_replay_reproduces_the_live_models(tmp_path, storage):
     cmp = replay.compare_models(result.models, replay.recorded_models(bag_path))
     assert cmp['compared'] == 250 and cmp['identical'] == 250, cmp
     assert cmp['only_recorded'] == [] and cmp['only_replayed'] == []
+    # The live predictor's forecast errors too (its defaults: the filtered start).
+    recorded = replay.recorded_forecast_errors(bag_path)
+    assert len(recorded) == 245 and recorded.undecodable == 0
+    errors = replay.compare_models(result.forecast_errors, recorded)
+    assert errors['compared'] == errors['identical'] == 245, errors
+    # From the command line, with the live run's params files; another start state differs.
+    assert replay.main([str(bag_path)]) == 0
+    out = capsys.readouterr().out
+    assert 'start state filtered' in out
+    assert 'forecast errors compared with the bag: 245/245 bit-identical' in out, out
+    assert replay.main([str(bag_path), '--start-state', 'measured']) == 1
+    out = capsys.readouterr().out
+    assert 'models compared with the bag: 250/250 bit-identical' in out, out
+    assert 'DIFFERENCE: the replay does not reproduce the recorded forecast errors' in out, out
 
 
 def test_replay_command_line_reports_identity(tmp_path, capsys):
@@ -95,6 +110,51 @@ def test_replay_command_line_reports_identity(tmp_path, capsys):
     assert 'replayed 80 samples from /engine1/sample' in out
     assert '80 models' in out
     assert 'no recorded models' in out and 'nothing was compared' in out
+
+
+def test_replay_takes_the_predictor_settings_of_the_live_run(tmp_path):
+    guard = replay.GuardSettings()
+    params = tmp_path / 'predictor.yaml'
+    params.write_text(yaml.safe_dump({'/**/predictor': {'ros__parameters': {
+        'horizon': 3, 'window': 400, 'start_state': 'measured',
+        'observer_matching_samples': 50, 'diagnostics_period_s': 1.0}}}))
+    stage = replay.predictor_stage(str(params), guard)
+    assert (stage.horizon, stage.window, stage.start_state) == (3, 400, 'measured')
+    assert stage.observer_settings[0] == 50
+    # The command line's --horizon and --start-state win over the file.
+    stage = replay.predictor_stage(str(params), guard, horizon=7, start_state='filtered')
+    assert (stage.horizon, stage.start_state) == (7, 'filtered')
+    assert replay.predictor_stage(None, guard).start_state == 'filtered'
+    with pytest.raises(replay.InputError, match='does not exist'):
+        replay.predictor_stage(str(tmp_path / 'missing.yaml'), guard)
+    params.write_text(yaml.safe_dump({'/**/predictor': {'ros__parameters': {
+        'start_state': 'kalman'}}}))
+    with pytest.raises(replay.InputError, match='start_state must be one of'):
+        replay.predictor_stage(str(params), guard)
+
+
+def test_recorded_forecast_errors_are_read_and_bad_ones_counted(tmp_path):
+    path = tmp_path / 'bag'
+    joint_state = bag.message_class(replay.JOINT_STATE)
+    header = bag.message_class('std_msgs/msg/Header')
+    time_msg = bag.message_class('builtin_interfaces/msg/Time')
+
+    def message(names, values):
+        return bag.serialize(joint_state(
+            header=header(stamp=time_msg(sec=1, nanosec=0), frame_id=''), name=names,
+            position=np.asarray(values, dtype=float), velocity=np.zeros(0),
+            effort=np.zeros(0)), replay.JOINT_STATE)
+    with bag.BagWriter(path) as writer:
+        writer.add_topic('/e/forecast_error', replay.JOINT_STATE)
+        writer.write('/e/forecast_error', 1, message(['sample_index', 'horizon', 'ng'],
+                                                     [4.0, 5.0, 0.25]))
+        writer.write('/e/forecast_error', 2, message(['horizon', 'sample_index', 'ng'],
+                                                     [5.0, 5.0, 0.5]))
+        writer.write('/e/forecast_error', 3, b'\x00\x01\x00\x00\x07')
+    errors = replay.recorded_forecast_errors(path)
+    assert list(errors) == [4] and errors[4].tolist() == [5.0, 0.25]
+    assert errors.undecodable == 2
+    assert replay.recorded_forecast_errors(path, '/other/forecast_error') == {}
 
 
 def test_recorder_refuses_an_existing_bag_path(tmp_path):
