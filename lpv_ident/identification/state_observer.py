@@ -49,7 +49,7 @@ from typing import Optional
 from lpv_ident.identification.lpv_model import PhysicalLPVModel
 from lpv_ident.identification.observer_kernels import disturbance_step, state_step
 from lpv_ident.identification.product_kernels import C_NOISE_N, C_NOISE_RUN, update_noise_level
-from lpv_ident.utils.validation import as_array, as_scalar, InputError
+from lpv_ident.utils.validation import as_array, as_int, as_scalar, InputError
 import numpy as np
 
 #: Defaults: innovation averaging windows (samples) of the state and of the output
@@ -83,8 +83,7 @@ class StateObserver:
         for name, value, low in (('n_x', n_x, 1), ('n_u', n_u, 1), ('n_outputs', n_outputs, 0),
                                  ('matching_samples', matching_samples, 1),
                                  ('disturbance_samples', disturbance_samples, 1)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-                raise InputError(f'{name} must be an integer >= {low}, got {value!r}')
+            as_int(name, value, low)
         self.process_floor = as_scalar('process_floor', process_floor, low=0.0)
         self.gate_sigma = as_scalar('gate_sigma', gate_sigma, low=0.0)
         self.n_x, self.n_u, self.n_outputs = int(n_x), int(n_u), int(n_outputs)

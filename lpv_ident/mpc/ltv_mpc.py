@@ -43,7 +43,7 @@ from typing import Optional, Union
 
 from lpv_ident.identification.lpv_model import LPVModel, PhysicalLPVModel
 from lpv_ident.utils.params_file import load_ros_parameters
-from lpv_ident.utils.validation import as_array, as_scalar, check_keys, InputError
+from lpv_ident.utils.validation import as_array, as_int, as_scalar, check_keys, InputError
 import numpy as np
 import osqp
 from scipy import sparse
@@ -108,10 +108,7 @@ class MPCConfig:
         """Validate every field, naming the value and its allowed range."""
         for name, low, high in (('horizon', 2, 200), ('input_delay_samples', 0, 1),
                                 ('max_iter', 10, 100000)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise InputError(f'{name} must be an integer, got {value!r}')
-            as_scalar(name, value, low, high)
+            as_scalar(name, as_int(name, getattr(self, name)), low, high)
         as_scalar('sample_period_s', self.sample_period_s, 1e-4, 10.0, low_inclusive=False)
         as_scalar('np_ref_pct', self.np_ref_pct, 50.0, 120.0)
         for name in ('q_np', 'rho_lin', 'rho_quad', 'eps_abs', 'eps_rel', 'osqp_rho'):

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Set, Tuple
 
 from lpv_ident.ros.sample_codec import DecodedSample
-from lpv_ident.utils.validation import InputError
+from lpv_ident.utils.validation import as_int, InputError
 
 #: Most indices remembered as seen but not committed (a flood of strays stops being tracked).
 MAX_SEEN = 10_000
@@ -52,9 +52,7 @@ class GuardSettings:
     def __post_init__(self):
         """Validate: every bound a positive integer."""
         for name in ('max_index_jump', 'max_stamp_jump_ns', 'resync_samples'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InputError(f'{name} must be an integer >= 1, got {value!r}')
+            as_int(name, getattr(self, name), 1)
 
 
 @dataclass

@@ -29,7 +29,7 @@ from lpv_ident.ros.sample_codec import decode_sample, DecodedSample, SampleError
 from lpv_ident.ros.sequence_guard import GuardSettings, SequenceGuard
 from lpv_ident.utils.atomic_file import previous_path
 from lpv_ident.utils.state_archive import read_state, StateError, write_state
-from lpv_ident.utils.validation import InputError
+from lpv_ident.utils.validation import as_int, InputError
 import numpy as np
 
 
@@ -339,8 +339,7 @@ class PredictorStage:
                  matching_samples: int = MATCHING_SAMPLES,
                  process_floor: float = PROCESS_FLOOR,
                  disturbance_samples: int = DISTURBANCE_SAMPLES):
-        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise InputError(f'horizon must be an integer >= 1, got {horizon!r}')
+        as_int('horizon', horizon, 1)
         if start_state not in START_STATES:
             raise InputError(f'start_state must be one of {START_STATES}, got {start_state!r}')
         # Checked now, not at the first model.

@@ -60,6 +60,15 @@ def as_scalar(name: str, value, low: Optional[float] = None, high: Optional[floa
     return number
 
 
+def as_int(name: str, value, low: Optional[int] = None) -> int:
+    """Return ``value`` as an int (Python or numpy integer, not bool) >= ``low``, or raise."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or (
+            low is not None and value < low):
+        bound = '' if low is None else f' >= {low}'
+        raise InputError(f'{name} must be an integer{bound}, got {value!r}')
+    return int(value)
+
+
 def check_keys(name: str, given: Sequence[str], allowed: Sequence[str]) -> None:
     """Raise :class:`InputError` naming any key of ``given`` that is not in ``allowed``."""
     unknown = sorted(set(given) - set(allowed))
