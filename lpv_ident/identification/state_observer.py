@@ -105,6 +105,7 @@ class StateObserver:
         self.d: Optional[np.ndarray] = None
         self._p_d = self._ms_d = None
         self._fresh = True
+        self._n_steps = 0
         #: Channels (states, then outputs) left out at the last update, and counts per channel.
         self.gated = np.zeros(n_z, dtype=bool)
         self.n_gated = np.zeros(n_z, dtype=np.int64)
@@ -189,13 +190,18 @@ class StateObserver:
         exempt = self._gated_run >= GATE_RELEASE_SAMPLES
         gated &= ~exempt
         restart = restart or self._fresh
-        estimate = None if restart or self.x is None else self._filter(model, z, u, r0,
-                                                                       gated, exempt)
+        if restart or self.x is None:
+            estimate = None
+        elif self._noise[self._o_cnt + C_NOISE_N] < 1:
+            estimate = self._diffuse(x_meas)
+        else:
+            estimate = self._filter(model, z, u, r0, gated, exempt)
         fresh = estimate is None
         if fresh:
             if self.x is not None:
                 self.n_restarts += 1
             estimate = x_meas.copy()
+            self._n_steps = 0
             self.P = np.diag(r0[:self.n_x])
             self._mean_square = r0.copy()
             gated[:] = False
@@ -212,6 +218,7 @@ class StateObserver:
         self._expected = np.concatenate((estimate, expected))
         residual = y_meas - expected
         self._update_disturbance(residual, r0[n_x:], fresh, gated[n_x:])
+        self._n_steps += 0 if fresh else 1
         self.n_updates += 1
         return estimate.copy()
 
@@ -223,6 +230,20 @@ class StateObserver:
             return
         self.d = np.where(np.isfinite(residual), residual, 0.0)
         self._p_d, self._ms_d = r0.copy(), r0.copy()
+
+    def _diffuse(self, x_meas: np.ndarray) -> Optional[np.ndarray]:
+        """
+        Return x(k|k) while no noise level is known yet (the first two samples after a start).
+
+        The filter's gain needs R; until the second differences give one, the estimate is the
+        one that does not depend on it: a diffuse prior without process noise, whose gain on
+        the measured state is 1/n after n samples (on the persistence prior, the running mean
+        of the measured states). None (a restart) if the result is not finite.
+        """
+        prev = self._model
+        prior = prev.A @ self.x + prev.B @ self._u + prev.f
+        estimate = prior + (x_meas - prior) / (self._n_steps + 2)
+        return estimate if np.all(np.isfinite(estimate)) else None
 
     def _filter(self, model: PhysicalLPVModel, z, u, r0, gated, exempt) -> Optional[np.ndarray]:
         """Return x(k|k) (``gated`` updated in place), or None when the step fails."""

@@ -51,6 +51,33 @@ def test_noise_free_measurements_pass_unchanged():
     assert observer.n_restarts == 0
 
 
+def test_before_the_noise_is_known_the_estimate_averages_instead_of_copying():
+    # The identifier's persistence prior (A = I, B = 0, f = 0): for a still engine the best
+    # start, whatever the noise, is the mean of the samples so far.
+    persistence = PhysicalLPVModel(A=np.eye(2), B=np.zeros((2, 1)), C=PLANT.C,
+                                   D=np.zeros((4, 1)), f=np.zeros(2), g=np.zeros(4))
+    rng = np.random.default_rng(3)
+    x_m = np.array([90.0, 100.0]) * (1 + NOISE * rng.uniform(-1, 1, (3, 2)))
+    observer = StateObserver(2, 1, 2)
+    estimates = [observer.update(persistence, x_m[k], [0.09], PLANT.C[2:] @ x_m[k])
+                 for k in range(3)]
+    np.testing.assert_array_equal(estimates[0], x_m[0])
+    np.testing.assert_allclose(estimates[1], x_m[:2].mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(estimates[2], x_m.mean(axis=0), rtol=1e-12)
+    # On the plant's own model, over many noise realizations, the first samples' estimates
+    # are closer to the truth than the measurements they come from.
+    x, u, y, _, _, _ = simulate(n=3, noise=0.0)
+    errors = []
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        x_m, u_m, y_m = (v * (1 + NOISE * rng.uniform(-1, 1, v.shape)) for v in (x, u, y))
+        observer = StateObserver(2, 1, 2)
+        est = np.array([observer.update(PLANT, x_m[k], u_m[k], y_m[k]) for k in range(3)])
+        errors.append((np.abs(est[1:] - x[1:]).mean(), np.abs(x_m[1:] - x[1:]).mean()))
+    filtered, measured = np.mean(errors, axis=0)
+    assert filtered < 0.8 * measured, (filtered, measured)
+
+
 def test_noisy_measurements_filtered_well_below_the_sensor_noise():
     x, _, _, x_m, u_m, y_m = simulate()
     observer, estimate = run_observer(PLANT, x_m, u_m, y_m)
