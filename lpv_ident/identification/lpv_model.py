@@ -11,7 +11,7 @@ affine, the same model in physical units carries offsets in either mode:
 ``x(k+1) = A_p x + B_p u + f_p``, ``y = C_p x + D_p u + g_p``.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple, Optional, Tuple
 
 from lpv_ident.identification.normalization import Normalizer
@@ -86,6 +86,9 @@ class LPVModel:
     g: Optional[np.ndarray] = None
     #: Trust information of product mode; None when the maker gives none (paper mode).
     health: Optional[ModelHealth] = None
+    #: The same model in physical units once known (:meth:`to_physical` computes and keeps
+    #: it; a decoded model message brings it along).
+    physical: Optional[PhysicalLPVModel] = field(default=None, repr=False, compare=False)
 
     @property
     def offsets(self) -> Tuple[np.ndarray, np.ndarray]:
@@ -110,11 +113,13 @@ class LPVModel:
 
     def to_physical(self) -> PhysicalLPVModel:
         """
-        Convert to physical units by substituting Eq. 5 into Eq. 4.
+        Convert to physical units by substituting Eq. 5 into Eq. 4 (computed once, then kept).
 
         With x_bar = (x - c_x)/s_x etc.: A_p = S_x A S_x^-1, B_p = S_x B S_u^-1,
         f_p = S_x f + c_x - A_p c_x - B_p c_u, and likewise C_p, D_p, g_p with S_y.
         """
+        if self.physical is not None:
+            return self.physical
         cx, sx, cu, su, cy, sy = self.scales()
         f, g = self.offsets
         a_p = self.A * sx[:, None] / sx[None, :]
@@ -123,4 +128,5 @@ class LPVModel:
         d_p = self.D * sy[:, None] / su[None, :]
         f_p = sx * f + cx - a_p @ cx - b_p @ cu
         g_p = sy * g + cy - c_p @ cx - d_p @ cu
-        return PhysicalLPVModel(a_p, b_p, c_p, d_p, f_p, g_p)
+        self.physical = PhysicalLPVModel(a_p, b_p, c_p, d_p, f_p, g_p)
+        return self.physical

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import re
 from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
-from lpv_ident.identification.lpv_model import LPVModel, ModelHealth
+from lpv_ident.identification.lpv_model import LPVModel, ModelHealth, PhysicalLPVModel
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.product_kernels import HEALTH_REASONS
 from lpv_ident.ros.cdr import read_multi_array_header
@@ -231,6 +231,8 @@ _NORMALIZER_CACHE: Dict[tuple, Normalizer] = {}
 _REQUIRED = ('version', 'k', 't_s', 'alpha', 'alpha_norm', 'A', 'B', 'C', 'D', 'x_range',
              'u_range', 'o_range')
 _HEALTH = ('valid', 'health_bits', 'excitation', 'error_pct')
+#: The model in physical units, in PhysicalLPVModel's field order.
+PHYSICAL_SECTIONS = ('A_p', 'B_p', 'C_p', 'D_p', 'f_p', 'g_p')
 
 
 def _decode_plan(dims) -> _DecodePlan:
@@ -335,11 +337,18 @@ def _model_from(plan: _DecodePlan, data: np.ndarray, allow_non_finite: bool) -> 
                              f'{list(reasons)}')
         health = ModelHealth(valid=bool(valid), reasons=reasons,
                              error_pct=get('error_pct').copy(), excitation=get('excitation'))
+    # The physical sections are the identifier's to_physical() of the same values: kept, so
+    # that a consumer does not convert again. Not when non-finite values were let through
+    # (``allow_non_finite``): the consumer then sees the conversion of what it got.
+    physical = (PhysicalLPVModel(*(get(name).copy() for name in PHYSICAL_SECTIONS))
+                if not allow_non_finite and all(name in sections for name in PHYSICAL_SECTIONS)
+                else None)
     return LPVModel(k=int(k), t_s=get('t_s'), alpha=get('alpha'), alpha_norm=get('alpha_norm'),
                     A=get('A').copy(), B=get('B').copy(), C=get('C').copy(), D=get('D').copy(),
                     state_names=plan.states, input_names=plan.inputs,
                     output_names=plan.outputs, normalizer=normalizer,
-                    scheduling_name=plan.scheduling, health=health, **offsets)
+                    scheduling_name=plan.scheduling, health=health, physical=physical,
+                    **offsets)
 
 
 class SerializedModelDecoder:

@@ -44,6 +44,24 @@ def test_round_trip_is_bit_exact(model):
     np.testing.assert_array_equal(back.normalizer.d_max, model.normalizer.d_max)
 
 
+def test_a_decoded_model_brings_its_physical_sections_and_they_equal_the_conversion(model):
+    layout, data = mc.encode_model(model)
+    back = mc.decode_model(as_message(layout, data))
+    assert back.physical is not None            # no conversion needed by the consumer
+    fresh = mc.decode_model(as_message(layout, data), allow_non_finite=True)
+    assert fresh.physical is None               # converted on demand when NaN may be in it
+    for a, b, c in zip(back.physical.__dict__.values(), fresh.to_physical().__dict__.values(),
+                       model.to_physical().__dict__.values()):
+        np.testing.assert_array_equal(a, b)     # bit for bit: the same conversion
+        np.testing.assert_array_equal(a, c)
+    assert fresh.to_physical() is fresh.to_physical()   # computed once, then kept
+    # A NaN in the normalized A shows in the conversion of a lenient decode.
+    values = data.copy()
+    values[_index(layout, 'A')] = np.nan
+    lenient = mc.decode_model(as_message(layout, values), allow_non_finite=True)
+    assert np.isnan(lenient.to_physical().A).any()
+
+
 def test_layout_names_every_section_in_order(model):
     layout, data = mc.encode_model(model)
     labels = [d.label for d in layout]
