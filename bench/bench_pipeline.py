@@ -169,8 +169,10 @@ def run_rate(rate_hz: float, seconds: float, domain: int, executor_kind: str) ->
                 cpu_start = cpu_all(procs)
             ident = probe.diagnostics.get('identifier', {})
             pred = probe.diagnostics.get('predictor', {})
-            if (len(probe.model_recv_ns) >= n - 1 and ident.get('messages') == str(n)
-                    and pred.get('models') == str(n - 1)):
+            # product mode (config/identifier.yaml) gives a model of every sample, the first
+            # one included (its persistence prior)
+            if (len(probe.model_recv_ns) >= n and ident.get('messages') == str(n)
+                    and pred.get('models') == str(n)):
                 break
         cpu_end = cpu_all({k: p for k, p in procs.items() if p.poll() is None})
     finally:
@@ -188,8 +190,8 @@ def run_rate(rate_hz: float, seconds: float, domain: int, executor_kind: str) ->
               if cpu_start and name in cpu_end else float('nan')
               for name in (*NODES, 'probe')}
     return {'rate_hz': rate_hz, 'n': n,
-            'lost': (n - int(ident.get('messages', 0)), (n - 1) - int(pred.get('models', 0)),
-                     n - len(probe.sample_recv_ns), (n - 1) - len(probe.model_recv_ns)),
+            'lost': (n - int(ident.get('messages', 0)), n - int(pred.get('models', 0)),
+                     n - len(probe.sample_recv_ns), n - len(probe.model_recv_ns)),
             'model_p50': float(np.percentile(model_lat, 50)) if ks else float('nan'),
             'model_p99': float(np.percentile(model_lat, 99)) if ks else float('nan'),
             'hop_p50': float(np.percentile(hop_lat, 50)) if hop_lat.size else float('nan'),
