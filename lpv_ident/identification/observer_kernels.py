@@ -138,6 +138,37 @@ def state_step(a, b, f, c, d, g, x, p, u_prev, u, z, r0, mean_square, weight, fl
 
 
 @njit(cache=True)
+def stuck_channels(z, z_prev, has_prev, repeats, expected, expected_at_change, noise_pct,
+                   gate_floor, stuck_samples, stuck_noise_pct, stuck):
+    """
+    Count each channel's repeats of one value and set ``stuck`` where it should have moved.
+
+    In place: ``repeats`` (0 when the value changed, else +1; all 0 without ``has_prev``),
+    ``expected_at_change`` (the filter's expectation when the value last changed), ``z_prev``
+    (becomes ``z``). A channel is stuck after ``stuck_samples`` repeats while its noise
+    estimate is at least ``stuck_noise_pct`` or the expectation moved by more than
+    ``gate_floor`` of the value; never while every channel repeats (a source at rest), which
+    also restarts every count.
+    """
+    m = z.size
+    any_changed = False
+    for i in range(m):
+        repeats[i] = repeats[i] + 1 if has_prev and z[i] == z_prev[i] else 0
+        if repeats[i] == 0:
+            expected_at_change[i] = expected[i]
+            any_changed = True
+        z_prev[i] = z[i]
+    for i in range(m):
+        if not any_changed:
+            repeats[i] = 0
+            stuck[i] = False
+        else:
+            moved = abs(expected[i] - expected_at_change[i]) > gate_floor * abs(z[i])
+            stuck[i] = repeats[i] >= stuck_samples and (noise_pct[i] >= stuck_noise_pct
+                                                        or moved)
+
+
+@njit(cache=True)
 def disturbance_step(residual, r0, d, p_d, mean_square, weight, floor2, gated):
     """
     One scalar random-walk Kalman step per output disturbance, walk variance matched, in place.

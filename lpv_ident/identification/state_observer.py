@@ -47,7 +47,8 @@ stream or a non-finite result restarts the filter from the measured state (``n_r
 from typing import Optional
 
 from lpv_ident.identification.lpv_model import PhysicalLPVModel
-from lpv_ident.identification.observer_kernels import disturbance_step, state_step
+from lpv_ident.identification.observer_kernels import (disturbance_step, state_step,
+                                                       stuck_channels)
 from lpv_ident.identification.product_kernels import C_NOISE_N, C_NOISE_RUN, update_noise_level
 from lpv_ident.utils.validation import as_array, as_int, as_scalar, InputError
 import numpy as np
@@ -111,7 +112,8 @@ class StateObserver:
         self.n_gated = np.zeros(n_z, dtype=np.int64)
         self._gated_run = np.zeros(n_z, dtype=np.int64)
         self._repeats = np.zeros(n_z, dtype=np.int64)
-        self._z_prev: Optional[np.ndarray] = None
+        self._z_prev = np.zeros(n_z)
+        self._has_prev = False
         # What the filter expected of each channel at the last update, and when its value
         # last changed (a stuck sensor on noise-free data shows only against the model).
         self._expected = np.zeros(n_z)
@@ -130,7 +132,8 @@ class StateObserver:
     def reset(self) -> None:
         """Forget the filter (the next update starts from the measured state)."""
         self.x = self.P = self._model = self._u = self._mean_square = None
-        self.d = self._p_d = self._ms_d = self._z_prev = None
+        self.d = self._p_d = self._ms_d = None
+        self._has_prev = False
         self._fresh = True
         self._gated_run[:] = 0
         self._repeats[:] = 0
@@ -157,18 +160,12 @@ class StateObserver:
         changed; and only while some other signal changes (a source that repeats every value,
         a simulation at steady state, is no stuck sensor).
         """
-        if self._z_prev is None:
-            self._repeats[:] = 0
-        else:
-            self._repeats = np.where(z == self._z_prev, self._repeats + 1, 0)
-        changed = self._repeats == 0
-        self._expected_at_change[changed] = self._expected[changed]
-        self._z_prev = z.copy()
-        moved = np.abs(self._expected - self._expected_at_change) > GATE_FLOOR * np.abs(z)
-        if not changed.any():   # every signal repeats: the source holds still, no sensor fault
-            self._repeats[:] = 0
-            return np.zeros(z.size, dtype=bool)
-        return (self._repeats >= STUCK_SAMPLES) & ((self.noise_pct >= STUCK_NOISE_PCT) | moved)
+        stuck = np.empty(z.size, dtype=np.bool_)
+        stuck_channels(z, self._z_prev, self._has_prev, self._repeats, self._expected,
+                       self._expected_at_change, self._noise[self._o_level:self._o_cnt],
+                       GATE_FLOOR, STUCK_SAMPLES, STUCK_NOISE_PCT, stuck)
+        self._has_prev = True
+        return stuck
 
     def update(self, model: PhysicalLPVModel, x_meas, u, y_meas,
                restart: bool = False) -> np.ndarray:
