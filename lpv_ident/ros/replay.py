@@ -42,6 +42,7 @@ from lpv_ident.ros.sample_serialized import SerializedSampleDecoder
 from lpv_ident.ros.sequence_guard import GuardSettings
 from lpv_ident.ros.stages import ErrorStats, IdentifierStage, PredictorStage, START_STATES
 from lpv_ident.utils.params_file import load_ros_parameters
+from lpv_ident.utils.resources import config_dir
 from lpv_ident.utils.validation import InputError
 import numpy as np
 
@@ -226,10 +227,12 @@ def make_stage(params_file: Optional[str], state_file: Optional[str],
 
 def add_stage_options(parser: argparse.ArgumentParser) -> None:
     """Add the options every replay takes: the identifier's parameters and the horizon."""
-    parser.add_argument('--params-file', default=str(Path('config') / 'identifier.yaml'),
-                        help='identifier parameters (those of the live run)')
+    config = config_dir()   # the source tree's, else the installed package's
+    parser.add_argument('--params-file', default=str(config / 'identifier.yaml'),
+                        help='identifier parameters (those of the live run; default: the '
+                             "package's config/identifier.yaml)")
     parser.add_argument('--node-params-file',
-                        default=str(Path('config') / 'identifier_node.yaml'),
+                        default=str(config / 'identifier_node.yaml'),
                         help='identifier node parameters: the sequence guard bounds')
     parser.add_argument('--horizon', type=int, default=None,
                         help="forecast steps (default: the predictor params file's, else 5)")
@@ -244,7 +247,7 @@ def main(argv=None) -> int:
                         help='start from this saved identifier state instead')
     parser.add_argument('--sample-topic', default=None)
     parser.add_argument('--model-topic', default=None)
-    default_predictor = Path('config') / 'predictor.yaml'
+    default_predictor = config_dir() / 'predictor.yaml'
     parser.add_argument('--predictor-params-file',
                         default=str(default_predictor) if default_predictor.is_file() else '',
                         help='predictor node parameters (those of the live run): horizon, '

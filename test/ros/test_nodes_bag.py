@@ -87,7 +87,7 @@ def test_record_then_replay_reproduces_the_live_models_and_forecast_errors(
     assert 'DIFFERENCE: the replay does not reproduce the recorded forecast errors' in out, out
 
 
-def test_replay_command_line_reports_identity(tmp_path, capsys):
+def test_replay_command_line_reports_identity(tmp_path, capsys, monkeypatch):
     # A bag written by the bag module alone (no nodes) from the live message layout.
     rows = engine_like_rows(80, seed=2)
     path = tmp_path / 'bag'
@@ -104,8 +104,10 @@ def test_replay_command_line_reports_identity(tmp_path, capsys):
                 name=list(live.name), position=np.asarray(live.position),
                 velocity=np.zeros(0), effort=np.zeros(0))
             writer.write('/engine1/sample', k, bag.serialize(msg, replay.JOINT_STATE))
-    # The replay runs, but a bag without models gives nothing to compare: status 1.
-    assert replay.main([str(path), '--params-file', '']) == 1
+    # The replay runs, but a bag without models gives nothing to compare: status 1. From any
+    # working directory: the default params files are the package's, not ./config's.
+    monkeypatch.chdir(tmp_path)
+    assert replay.main([str(path)]) == 1
     out = capsys.readouterr().out
     assert 'replayed 80 samples from /engine1/sample' in out
     assert '80 models' in out
