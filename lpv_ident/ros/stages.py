@@ -391,8 +391,12 @@ class PredictorStage:
                                                                        np.ones(4)))
         predict(model, np.zeros(2), self.horizon, u0=np.zeros(1))
         observer, physical = StateObserver(2, 1, 1), model.to_physical()
-        for _ in range(2):   # the second update runs (and loads) the compiled filter steps
-            observer.update(physical, np.ones(2), np.ones(1), np.ones(1))
+        # Four updates: the first starts the filter, the next two run before any noise
+        # estimate exists (the diffuse start), the fourth runs (and loads) the compiled
+        # filter and disturbance steps. Leaving that to the first real stream stalled the
+        # node for the seconds a cold numba cache takes to compile them.
+        for step in range(4):
+            observer.update(physical, np.ones(2) + 0.01 * step, np.ones(1), np.ones(1))
 
     @staticmethod
     def _add(table: Dict[str, int], reason: str, count: int = 1) -> None:

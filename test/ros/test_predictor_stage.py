@@ -1,6 +1,9 @@
 """Tests for lpv_ident.ros.stages.PredictorStage (no ROS): pairing, scoring, warm-up."""
 
 from dataclasses import replace
+from pathlib import Path
+import subprocess
+import sys
 
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
@@ -48,6 +51,22 @@ def expected_starts(models, rows, start_state):
         starts[k] = (x0, observer.disturbance)
         last = k
     return starts
+
+
+def test_warm_up_compiles_every_kernel_a_forecast_runs():
+    # In a fresh process (compiled signatures are per process): after warm_up no kernel of
+    # the forecast path is left to compile on the first real samples, where a cold numba
+    # cache stalled the node for seconds.
+    code = ('from lpv_ident.ros.stages import PredictorStage\n'
+            'PredictorStage().warm_up()\n'
+            'from lpv_ident.identification import observer_kernels as o, mlos_elm_kernels as m\n'
+            'left = [f.__name__ for f in (o.state_step, o.disturbance_step, o.stuck_channels,\n'
+            '                             m.propagate) if not f.signatures]\n'
+            'print(left)\n')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            cwd=str(Path(__file__).resolve().parents[2]), timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == '[]', result.stdout
 
 
 @pytest.mark.parametrize('start_state', ['filtered', 'measured'])
