@@ -20,7 +20,7 @@ from lpv_ident.identification.config import IdentifierConfig, MODES
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.prediction import predict
-from lpv_ident.identification.state_observer import StateObserver
+from lpv_ident.identification.state_observer import START_STATES, StateObserver
 from lpv_ident.utils.resources import config_dir
 from lpv_ident.utils.validation import InputError
 import numpy as np
@@ -72,7 +72,7 @@ def identify(config: IdentifierConfig, data: Dict[str, np.ndarray], horizon: int
     u = np.c_[[data[n] for n in config.input_names]].T
     y = np.c_[[data[n] for n in config.output_names]].T
     y_true = np.c_[[truth[n] for n in config.state_names + config.output_names]].T
-    if start_state not in ('filtered', 'measured'):
+    if start_state not in START_STATES:
         raise InputError(f"start_state must be 'filtered' or 'measured', got {start_state!r}")
     ident = MLOSELM(config)
     observer = StateObserver(ident.nx, len(config.input_names), len(config.output_names))
@@ -143,7 +143,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                         default=config_dir() / 'identifier.yaml')
     parser.add_argument('--mode', choices=list(MODES), help='override the mode')
     parser.add_argument('--horizon', type=int, default=5, help='p of the k+p prediction')
-    parser.add_argument('--start-state', choices=['filtered', 'measured'], default='filtered',
+    parser.add_argument('--start-state', choices=START_STATES, default='filtered',
                         help="forecast start: the predictor's state observer (default) or the "
                              'measured state (Eq. 20)')
     parser.add_argument('--ranges-from-data', action='store_true',

@@ -66,6 +66,8 @@ GATE_FLOOR = 0.01
 STUCK_SAMPLES = 50
 STUCK_NOISE_PCT = 0.01
 GATE_RELEASE_SAMPLES = 500
+#: Where a forecast starts: this filter's estimate of x(k), or the measured x(k) (Eq. 20).
+START_STATES = ('filtered', 'measured')
 
 
 class StateObserver:

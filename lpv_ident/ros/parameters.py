@@ -18,6 +18,7 @@ import math
 import typing
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
+from lpv_ident.identification.state_observer import START_STATES
 from lpv_ident.ros.sequence_guard import GuardSettings
 from lpv_ident.utils.validation import InputError
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -330,11 +331,11 @@ def _shown(value) -> str:
 
 
 def start_state_spec() -> Spec:
-    """Return the predictors' ``start_state`` parameter (PredictorStage.START_STATES)."""
+    """Return the predictors' ``start_state`` parameter (state_observer.START_STATES)."""
     return Spec('start_state', 'filtered', 'State a forecast starts from: filtered (a Kalman '
                 'filter on the identified models, from every measured signal, plus an output '
                 'disturbance estimate; noise-free states pass unchanged) or measured (the '
-                'measured x(k), as paper Eq. 20).', choices=('filtered', 'measured'))
+                'measured x(k), as paper Eq. 20).', choices=START_STATES)
 
 
 def sample_durability_spec() -> Spec:

@@ -8,8 +8,8 @@ restored state) and the same samples in the same order the models are bit-identi
 live ones; :func:`compare_models` checks that against the bag's model topic. With the live
 predictor's parameters (``--predictor-params-file``, its ``horizon``, ``window``,
 ``start_state`` and observer settings) the forecast errors are bit-identical too, and
-:func:`compare_forecast_errors` checks them against the bag's ``forecast_error`` topic when it
-was recorded.
+:func:`compare_models` checks them too, against the bag's ``forecast_error`` topic when it
+was recorded (:func:`recorded_forecast_errors`).
 
 Command line (``replay_bag``)::
 
@@ -34,13 +34,14 @@ from typing import Dict, Optional
 
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.identification.mlos_elm import MLOSELM
+from lpv_ident.identification.state_observer import START_STATES
 from lpv_ident.ros import bag
 from lpv_ident.ros.cdr import MultiArrayReader
 from lpv_ident.ros.model_codec import encode_model, SerializedModelDecoder
 from lpv_ident.ros.sample_codec import SAMPLE_INDEX
 from lpv_ident.ros.sample_serialized import SerializedSampleDecoder
 from lpv_ident.ros.sequence_guard import GuardSettings
-from lpv_ident.ros.stages import ErrorStats, IdentifierStage, PredictorStage, START_STATES
+from lpv_ident.ros.stages import ErrorStats, IdentifierStage, PredictorStage, stage_arguments
 from lpv_ident.utils.params_file import load_ros_parameters
 from lpv_ident.utils.resources import config_dir
 from lpv_ident.utils.validation import InputError
@@ -204,11 +205,7 @@ def predictor_stage(params_file: Optional[str], guard: GuardSettings,
         if not Path(params_file).is_file():
             raise InputError(f'predictor params file {params_file} does not exist')
         params = load_ros_parameters(params_file, 'predictor')
-    known = {'horizon': 'horizon', 'window': 'window', 'start_state': 'start_state',
-             'observer_matching_samples': 'matching_samples',
-             'observer_process_floor': 'process_floor',
-             'observer_disturbance_samples': 'disturbance_samples'}
-    settings = {argument: params[name] for name, argument in known.items() if name in params}
+    settings = stage_arguments(params)
     if horizon is not None:
         settings['horizon'] = horizon
     if start_state is not None:

@@ -24,7 +24,8 @@ from lpv_ident.identification.mlos_elm import MLOSELM, StepResult
 from lpv_ident.identification.normalization import Normalizer
 from lpv_ident.identification.prediction import Forecast, predict, relative_error_pct
 from lpv_ident.identification.state_observer import (DISTURBANCE_SAMPLES, MATCHING_SAMPLES,
-                                                     PROCESS_FLOOR, StateObserver)
+                                                     PROCESS_FLOOR, START_STATES,
+                                                     StateObserver)
 from lpv_ident.ros.sample_codec import decode_sample, DecodedSample, SampleError
 from lpv_ident.ros.sequence_guard import GuardSettings, SequenceGuard
 from lpv_ident.utils.atomic_file import previous_path
@@ -313,8 +314,17 @@ class ErrorStats:
         return '\n'.join(rows)
 
 
-#: Where a forecast starts: the observer's estimate of x(k), or the measured x(k).
-START_STATES = ('filtered', 'measured')
+#: Predictor node parameters and the PredictorStage arguments they set.
+STAGE_PARAMETERS = {'horizon': 'horizon', 'window': 'window', 'start_state': 'start_state',
+                    'observer_matching_samples': 'matching_samples',
+                    'observer_process_floor': 'process_floor',
+                    'observer_disturbance_samples': 'disturbance_samples'}
+
+
+def stage_arguments(parameters: Dict[str, object]) -> Dict[str, object]:
+    """Return the PredictorStage arguments set by the predictor parameters present."""
+    return {argument: parameters[name] for name, argument in STAGE_PARAMETERS.items()
+            if name in parameters}
 
 
 class PredictorStage:

@@ -26,7 +26,7 @@ from lpv_ident.ros.parameters import (diagnostics_period_spec, guard_settings, g
                                       Spec, start_state_spec)
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_QOS
 from lpv_ident.ros.sample_codec import decode_sample, SAMPLE_INDEX, SampleError
-from lpv_ident.ros.stages import PredictorStage
+from lpv_ident.ros.stages import PredictorStage, stage_arguments
 from lpv_ident.utils.validation import InputError
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -76,12 +76,7 @@ class PredictorNode(Node):
             raise ParameterError(f"parameter 'window' = {window}: must be > horizon "
                                  f'({horizon})')
         self.sample_period_s = values['sample_period_s']
-        self.stage = PredictorStage(horizon=horizon, window=window,
-                                    guard=guard_settings(values),
-                                    start_state=values['start_state'],
-                                    matching_samples=values['observer_matching_samples'],
-                                    process_floor=values['observer_process_floor'],
-                                    disturbance_samples=values['observer_disturbance_samples'])
+        self.stage = PredictorStage(guard=guard_settings(values), **stage_arguments(values))
         self.stage.warm_up()
         self.n_bad_models = 0
         self._status = PredictorStatus()
