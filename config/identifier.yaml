@@ -42,6 +42,7 @@
     efra_damping: 0.005
     p_trace_max: 1.0e+4
     p_reset: 10.0
+    output_drift_variance: 2.0e-3   # random walk of the output weights per update (0 = shared P)
     # First-order prefilter on every signal before training (s; 0 = off), at its full time
     # constant when the measured noise (standard deviation, % of the value, estimated online)
     # reaches prefilter_noise_pct, shorter below (noise-free: off); 0 = fixed time constant.

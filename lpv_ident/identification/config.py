@@ -66,7 +66,11 @@ class IdentifierConfig:
     the first sample) with covariance ``prior_variance`` * I, the ``forgetting_method``
     ('directional' with factor ``forgetting``: Bittanti, Bolzern & Campi 1990; 'exponential'
     with a Joseph-form update and the trace cap ``p_trace_max``; 'efra': Salgado, Goodwin &
-    Middleton 1988 with ``efra_gain``, ``efra_floor``, ``efra_damping``; 'none'), a first-order
+    Middleton 1988 with ``efra_gain``, ``efra_floor``, ``efra_damping``; 'none'; the output
+    equation has a covariance of its own, updated alike and increased by
+    ``output_drift_variance`` * I per update, a diagonal entry up to ``prior_variance``:
+    a random-walk model of the output weights, Ljung & Gunnarsson 1990; 0 = one covariance
+    for both equations), a first-order
     prefilter of time constant ``prefilter_tau_s`` on every signal (0 = off), the estimator
     ``estimator`` ('ls', or 'iv': instrumental variables with regressors delayed by
     ``iv_delay`` samples as instruments, exponential forgetting ``iv_forgetting``), and the
@@ -107,6 +111,7 @@ class IdentifierConfig:
     efra_damping: float = 0.005
     p_trace_max: float = 1e4
     p_reset: float = 10.0
+    output_drift_variance: float = 2e-3
     prefilter_tau_s: float = 0.2
     prefilter_noise_pct: float = 0.05
     estimator: str = 'ls'
@@ -182,7 +187,8 @@ class IdentifierConfig:
                 ('p_reset', 0.0, None, False), ('sample_period_s', 0.0, None, False),
                 ('slope', 0.0, None, False), ('prior_variance', 0.0, None, False),
                 ('efra_gain', 0.0, 1.0, False), ('efra_floor', 0.0, None, True),
-                ('efra_damping', 0.0, None, True), ('prefilter_tau_s', 0.0, None, True),
+                ('efra_damping', 0.0, None, True), ('output_drift_variance', 0.0, 1.0, True),
+                ('prefilter_tau_s', 0.0, None, True),
                 ('prefilter_noise_pct', 0.0, None, True),
                 ('health_tau_s', 0.0, None, False), ('gate_sigma', 0.0, None, True),
                 ('max_spectral_radius', 0.0, None, False),

@@ -37,8 +37,9 @@ import numpy as np
 
 REJECT_REASONS = ('wrong_size', 'non_finite', 'out_of_range', 'duplicate', 'out_of_order')
 #: Version of the state file (2: checksummed, written atomically, validated on load; 3: the
-#: product mode's state and counters; 4: the noise estimate of the adaptive prefilter).
-STATE_FORMAT_VERSION = 4
+#: product mode's state and counters; 4: the noise estimate of the adaptive prefilter; 5: the
+#: output equation's covariance).
+STATE_FORMAT_VERSION = 5
 #: Largest max|P - P^T| accepted on load, relative to max(1, max|P|) (Eq. 17 keeps P
 #: symmetric to rounding: about 1e-9 relative after 10^4 samples in paper mode).
 P_SYMMETRY_TOLERANCE = 1e-6
@@ -135,6 +136,8 @@ class MLOSELM:
         # [beta | P] and its copy before the latest training step, updated in place.
         self._weights = np.zeros((n_hidden, n_out + n_hidden))
         self._weights_prior = np.zeros_like(self._weights)
+        # product mode: the output equation's own covariance (the state equation's is in P)
+        self._p_output = np.zeros((n_hidden, n_hidden) if self._product else (0, 0))
         self._fitted = False
         # Previous accepted sample: normalized [x, u] then physical [x, u, y].
         if self._product:
@@ -211,6 +214,11 @@ class MLOSELM:
         return self._weights_prior[:, :self.nx + self.ny] if self._fitted else None
 
     @property
+    def P_output(self) -> Optional[np.ndarray]:
+        """Product mode: the output equation's covariance (L x L; None before fitting)."""
+        return self._p_output if self._fitted and self._product else None
+
+    @property
     def P_prior(self) -> Optional[np.ndarray]:
         """Return P as it was before the latest training step."""
         return self._weights_prior[:, self.nx + self.ny:] if self._fitted else None
@@ -256,6 +264,7 @@ class MLOSELM:
             product.S_STUCK_NOISE: config.stuck_noise_pct,
             product.S_PERIOD: period, product.S_TAU: config.prefilter_tau_s,
             product.S_NOISE_REF: config.prefilter_noise_pct,
+            product.S_OUT_DRIFT: config.output_drift_variance,
         }
         settings = np.zeros(product.S_HEALTH_PCT + len(config.health_error_pct))
         for index, value in values.items():
@@ -333,8 +342,8 @@ class MLOSELM:
     def _step_product(self, k: int, parts, train: bool, t_s: Optional[float]) -> StepResult:
         """Product mode: one call of the product kernel, then the bookkeeping of :meth:`step`."""
         out = self._step_kernel(parts[0], parts[1], parts[2], self._consts, self._settings,
-                                self._weights, self._weights_prior, self._memory,
-                                self._memory_offsets, train)
+                                self._weights, self._weights_prior, self._p_output,
+                                self._memory, self._memory_offsets, train)
         status, outcome = int(out[0]), int(out[1])
         if status != product.STATUS_OK:
             return self._reject_value(k, status, np.concatenate(parts))
@@ -531,15 +540,25 @@ class MLOSELM:
         return model
 
     def covariance_health(self) -> dict:
-        """Symmetry, smallest/largest eigenvalue and trace of P (for diagnostics)."""
+        """
+        Symmetry, smallest/largest eigenvalue and trace of P (for diagnostics).
+
+        In product mode the same figures of the output equation's covariance follow, their
+        keys prefixed ``output_``.
+        """
         if not self._fitted:
             return {'fitted': False}
-        p_mat = self.P
-        eig = np.linalg.eigvalsh(0.5 * (p_mat + p_mat.T))
-        return {'fitted': True, 'min_eig': float(eig[0]), 'max_eig': float(eig[-1]),
-                'trace': float(np.trace(p_mat)),
-                'asymmetry': float(np.max(np.abs(p_mat - p_mat.T))),
-                'positive_definite': bool(eig[0] > 0.0)}
+        health = {'fitted': True}
+        for prefix, p_mat in (('', self.P), ('output_', self._p_output)):
+            if p_mat.size == 0:
+                continue
+            eig = np.linalg.eigvalsh(0.5 * (p_mat + p_mat.T))
+            health.update({prefix + 'min_eig': float(eig[0]),
+                           prefix + 'max_eig': float(eig[-1]),
+                           prefix + 'trace': float(np.trace(p_mat)),
+                           prefix + 'asymmetry': float(np.max(np.abs(p_mat - p_mat.T))),
+                           prefix + 'positive_definite': bool(eig[0] > 0.0)})
+        return health
 
     @property
     def noise_pct(self) -> Optional[float]:
@@ -570,8 +589,11 @@ class MLOSELM:
         a fresh identifier of the stored configuration (shape, dtype, finite values) and
         restores it in place, so an array added here is saved, validated and restored.
         """
-        return {'W': self.W, 'b': self.b, 'weights': self._weights,
-                'weights_prior': self._weights_prior, 'memory': self._memory}
+        arrays = {'W': self.W, 'b': self.b, 'weights': self._weights,
+                  'weights_prior': self._weights_prior, 'memory': self._memory}
+        if self._product:
+            arrays['p_output'] = self._p_output
+        return arrays
 
     def state(self) -> Tuple[dict, Dict[str, np.ndarray]]:
         """Return ``(meta, arrays)``: the complete state as JSON-able metadata and copies."""
@@ -645,17 +667,23 @@ class MLOSELM:
         ident._fitted = fitted
         if fitted and config.product and config.estimator == 'iv':
             # instrumental variables: P is not symmetric by construction (Ljung 1999, 11.2)
-            if not np.all(np.diag(ident.P) > 0.0):
-                raise refuse('P has a diagonal entry that is not positive')
+            for name, p_mat in (('P', ident.P), ('p_output', ident._p_output)):
+                if not np.all(np.diag(p_mat) > 0.0):
+                    raise refuse(f'{name} has a diagonal entry that is not positive')
         elif fitted:
-            p_mat = ident.P
-            scale = max(1.0, float(np.max(np.abs(p_mat))))
-            asymmetry = float(np.max(np.abs(p_mat - p_mat.T)))
-            if asymmetry > P_SYMMETRY_TOLERANCE * scale:
-                raise refuse(f'P is not symmetric (max |P - P^T| = {asymmetry:.3g})')
-            min_eig = float(np.linalg.eigvalsh(0.5 * (p_mat + p_mat.T))[0])
-            if not min_eig > 0.0:
-                raise refuse(f'P is not positive definite (smallest eigenvalue {min_eig:.3g})')
+            covariances = [('P', ident.P)]
+            if config.product:
+                covariances.append(('p_output', ident._p_output))
+            for name, p_mat in covariances:
+                scale = max(1.0, float(np.max(np.abs(p_mat))))
+                asymmetry = float(np.max(np.abs(p_mat - p_mat.T)))
+                if asymmetry > P_SYMMETRY_TOLERANCE * scale:
+                    raise refuse(f'{name} is not symmetric (max |{name} - {name}^T| = '
+                                 f'{asymmetry:.3g})')
+                min_eig = float(np.linalg.eigvalsh(0.5 * (p_mat + p_mat.T))[0])
+                if not min_eig > 0.0:
+                    raise refuse(f'{name} is not positive definite (smallest eigenvalue '
+                                 f'{min_eig:.3g})')
         ident.last_k, ident.last_t_s = last_k, last_t_s
         ident.n_samples, ident.n_trained = counters['samples'], counters['trained']
         ident.n_updates, ident.n_gaps = counters['updates'], counters['gaps']

@@ -14,6 +14,13 @@ field data needs (docs/identifier.md has the reasons and the measurements):
   directional forgetting factor", Automatica 26(5), 1990), exponential forgetting in Joseph
   form with a trace cap, or EFRA (Salgado, Goodwin & Middleton, "Modified least squares
   algorithm incorporating exponential resetting and forgetting", Int. J. Control 47(2), 1988);
+- the output equation (y = C x + D u + g) has a covariance of its own, updated like the
+  state equation's and, each update, increased by ``output_drift_variance`` * I: a random-walk
+  model of its weights (the Kalman-filter tracker of Ljung & Gunnarsson, "Adaptation and
+  tracking in system identification - a survey", Automatica 26(1), 1990), so that a direction
+  of the output map unexcited since long (fuel off the steady line, at the ends of the speed
+  ramps) adapts at once while the state equation keeps its memory (a diagonal entry grows
+  only up to ``prior_variance``); 0 gives both equations the same covariance;
 - the same first-order low-pass prefilter on every signal before training (filtering inputs
   and outputs alike leaves a linear model unchanged: Ljung, System Identification, 2nd ed.
   1999, Sec. 14.4) which cuts the measurement noise in the regressors, the cause of the
@@ -30,8 +37,9 @@ field data needs (docs/identifier.md has the reasons and the measurements):
   operating point (or Eq. 9 frozen at alpha), with a health word for consumers.
 
 Layouts (one float64 vector each): ``consts`` = [W, b, group, center, half_span];
-``settings`` indexed by the ``S_*`` constants; ``weights`` = [beta | P]; ``memory`` indexed
-by :func:`memory_layout`; the output of :func:`product_step` has ``HEADER`` entries
+``settings`` indexed by the ``S_*`` constants; ``weights`` = [beta | P] (P: the state
+equation's covariance, the L x L ``p_output`` the output equation's); ``memory`` indexed by
+:func:`memory_layout`; the output of :func:`product_step` has ``HEADER`` entries
 [status, outcome, p_was_reset, alpha_norm, gated bits, health bits, excitation, noise %], then
 y_prior, target, error_pct (n_out each), A, B, C, D (row-major), f (n_x), g (n_out) and the
 running a-priori error (n_out, percent).
@@ -51,7 +59,7 @@ METHODS = ('directional', 'exponential', 'efra', 'none')
 (S_ALPHA, S_LIMIT, S_DELTA, S_METHOD, S_FORGET, S_TRACE, S_RESET, S_EFRA_GAIN, S_EFRA_FLOOR,
  S_EFRA_DAMP, S_POLE, S_IV, S_IV_DELAY, S_FROZEN, S_HEALTH_DECAY, S_WARMUP, S_GATE_SIGMA,
  S_GATE_FLOOR, S_STUCK, S_RELEASE, S_BIAS, S_PRIOR, S_RADIUS, S_IV_FORGET, S_STUCK_NOISE,
- S_PERIOD, S_TAU, S_NOISE_REF, S_HEALTH_PCT) = range(29)
+ S_PERIOD, S_TAU, S_NOISE_REF, S_OUT_DRIFT, S_HEALTH_PCT) = range(30)
 #: Health bits of the published model (0 = valid).
 HEALTH_WARMING_UP, HEALTH_ERROR_HIGH, HEALTH_COVARIANCE = 1, 2, 4
 HEALTH_UNSTABLE, HEALTH_SENSOR_FAULT, HEALTH_LOW_EXCITATION = 8, 16, 32
@@ -140,8 +148,10 @@ def update_directional(p_mat, phi, mu):
     Sherman-Morrison P(k) = P - P phi phi^T P / (1/eps + r); returns the gain P(k) phi.
     """
     n = phi.size
-    p_phi = p_mat @ phi
-    r = phi @ p_phi
+    p_phi = _times(p_mat, phi)
+    r = 0.0
+    for a in range(n):
+        r += phi[a] * p_phi[a]
     if r > 1e-300:
         eps = mu - (1.0 - mu) / r
         denominator = 1.0 / eps + r
@@ -153,7 +163,20 @@ def update_directional(p_mat, phi, mu):
             mean = 0.5 * (p_mat[a, c] + p_mat[c, a])
             p_mat[a, c] = mean
             p_mat[c, a] = mean
-    return p_mat @ phi
+    return _times(p_mat, phi)
+
+
+@njit(cache=True)
+def _times(p_mat, phi):
+    """Return p_mat @ phi by loops (no BLAS call: the matrices are a dozen rows)."""
+    n = phi.size
+    result = np.empty(n)
+    for a in range(n):
+        total = 0.0
+        for c in range(n):
+            total += p_mat[a, c] * phi[c]
+        result[a] = total
+    return result
 
 
 @njit(cache=True)
@@ -326,9 +349,12 @@ def spectral_radius(out, base, n_x):
 
 
 @njit(cache=True)
-def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offsets, train):
+def product_step(x, u, y, consts, settings, weights, weights_prior, p_output, memory, offsets,
+                 train):
     """
     One sample in product mode: validate, gate, prefilter, train on (k-1 -> k), write the model.
+
+    ``p_output`` is the output equation's own covariance (L x L), updated in place.
 
     ``offsets`` holds the memory offsets of :func:`memory_layout` in its order; ``train`` is
     False for the first sample of a stream (and after gaps), which only primes.
@@ -489,11 +515,13 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, memory, offs
             initialize_prior(w_in, b_in, group, n_x, n_u, settings[S_BIAS] > 0.5,
                              settings[S_PRIOR], y_f, weights)
             weights_prior[:, :] = weights
+            p_output[:, :] = weights[:, n_out:]
             out[1] = OUTCOME_INITIALIZED
         elif (train and memory[o_cnt + C_PREV_GATED] < 0.5 and not repeating
               and memory[o_cnt + C_FILTERED] >= settle and noise_known):
             out[1] = _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u,
-                            settings, weights, weights_prior, memory, offsets, o_vec, out)
+                            settings, weights, weights_prior, p_output, memory, offsets, o_vec,
+                            out)
             memory[o_cnt + C_TRAINED] += 1.0
         memory[o_cnt + C_PREV_GATED] = 0.0
         # history of filtered regressors for the instruments (ring buffer)
@@ -606,7 +634,7 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
 
 @njit(cache=True)
 def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, settings, weights,
-           weights_prior, memory, offsets, o_vec, out):
+           weights_prior, p_output, memory, offsets, o_vec, out):
     """Eqs. 12, 15-17 on the filtered pair (k-1 -> k); returns the outcome."""
     n_hidden = w_in.size
     n_reg = n_x + n_u
@@ -650,42 +678,62 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
             total += phi[j] * weights[j, m]
         error_vec[m] = target - total
     p_mat = weights[:, n_out:].copy()
-    method = int(settings[S_METHOD])
+    p_out = p_output.copy()
     depth = int(settings[S_IV_DELAY]) + 1
     use_iv = settings[S_IV] > 0.5 and memory[o_cnt + C_HIST_COUNT] >= depth
+    zeta = phi
     if use_iv:
         # instrument: the regressor of the filtered sample iv_delay samples before k-1
         pos = int(memory[o_cnt + C_HIST_POS])   # the oldest entry of the ring
         zi = memory[o_hist + pos * n_reg:o_hist + (pos + 1) * n_reg].copy()
         zeta = np.empty(n_hidden)
         regressor(w_in, b_in, group, zi, zi[alpha_index], zeta)
-        gain = update_iv(p_mat, phi, zeta, settings[S_IV_FORGET], settings[S_TRACE])
-    elif method == 0:
-        gain = update_directional(p_mat, phi, settings[S_FORGET])
-    elif method == 1:
-        gain = update_exponential(p_mat, phi, settings[S_FORGET], settings[S_TRACE])
-    elif method == 2:
-        gain = update_efra(p_mat, phi, settings[S_FORGET], settings[S_EFRA_GAIN],
-                           settings[S_EFRA_FLOOR], settings[S_EFRA_DAMP])
-    else:
-        gain = update_plain(p_mat, phi)
+    # the state equation's covariance, then the output equation's: the same update, plus
+    # the random-walk variance of the output weights (Ljung & Gunnarsson 1990)
+    gain = update_covariance(p_mat, phi, zeta, use_iv, settings)
+    gain_out = update_covariance(p_out, phi, zeta, use_iv, settings)
+    drift = settings[S_OUT_DRIFT]
     reset = False
+    reset_out = False
     for j in range(n_hidden):
+        if p_out[j, j] < settings[S_PRIOR]:   # never less certain than the prior
+            p_out[j, j] += drift
         if not p_mat[j, j] > 0.0:
             reset = True
+        if not p_out[j, j] > 0.0:
+            reset_out = True
     if reset:
         p_mat[:, :] = settings[S_RESET] * np.eye(n_hidden)
+    if reset or reset_out:
+        p_out[:, :] = settings[S_RESET] * np.eye(n_hidden)
         out[2] = 1.0
     finite = True
     for j in range(n_hidden):
         for m in range(n_out):
-            value = weights[j, m] + gain[j] * error_vec[m]
+            value = weights[j, m] + (gain[j] if m < n_x else gain_out[j]) * error_vec[m]
             weights[j, m] = value
             finite = finite and math.isfinite(value)
         for c in range(n_hidden):
             weights[j, n_out + c] = p_mat[j, c]
-            finite = finite and math.isfinite(p_mat[j, c])
+            finite = finite and math.isfinite(p_mat[j, c]) and math.isfinite(p_out[j, c])
     if not finite:
         weights[:, :] = weights_prior
         return OUTCOME_DISCARDED
+    p_output[:, :] = p_out
     return OUTCOME_UPDATED
+
+
+@njit(cache=True)
+def update_covariance(p_mat, phi, zeta, use_iv, settings):
+    """Update ``p_mat`` in place by the configured method (Eq. 17's P); return the gain."""
+    method = int(settings[S_METHOD])
+    if use_iv:
+        return update_iv(p_mat, phi, zeta, settings[S_IV_FORGET], settings[S_TRACE])
+    if method == 0:
+        return update_directional(p_mat, phi, settings[S_FORGET])
+    if method == 1:
+        return update_exponential(p_mat, phi, settings[S_FORGET], settings[S_TRACE])
+    if method == 2:
+        return update_efra(p_mat, phi, settings[S_FORGET], settings[S_EFRA_GAIN],
+                           settings[S_EFRA_FLOOR], settings[S_EFRA_DAMP])
+    return update_plain(p_mat, phi)

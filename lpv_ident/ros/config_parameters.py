@@ -69,6 +69,11 @@ IDENTIFIER_FIELDS = {
                             above=0.0),
     'p_reset': FieldDoc('P is reset to p_reset * I when it stops being positive definite.',
                         above=0.0),
+    'output_drift_variance': FieldDoc('Product mode: the output equation has a covariance of '
+                                      'its own, increased by output_drift_variance * I per '
+                                      'update (a random walk of its weights, Ljung & '
+                                      'Gunnarsson 1990; normalized units); 0 = one covariance '
+                                      'for both equations.', low=0.0, high=1.0),
     'prefilter_tau_s': FieldDoc('Product mode: time constant of the first-order prefilter on '
                                 'every signal before training, s (0 = off); with '
                                 'prefilter_noise_pct the full value at that noise.', low=0.0),

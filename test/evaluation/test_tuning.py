@@ -76,3 +76,18 @@ def test_the_cli_scores_a_changed_configuration_and_refuses_unknown_names(capsys
     for bad in ('health_error_pct=[1,', 'hidden_per_group=3'):
         assert tuning.main(['--set', bad, '--duration-s', '20']) == 2, bad
         assert capsys.readouterr().err.startswith('error: ')
+
+
+def test_the_output_random_walk_cuts_the_one_step_output_maxima_at_the_ramp_ends():
+    # the real simulator, tuning flight 0 without noise: P3 and T44 one-step maxima at the
+    # ends of its ramps (fuel off the steady line) with the shipped output drift and without
+    shipped = IdentifierConfig()
+    assert shipped.output_drift_variance > 0.0
+    drifting = tuning.score_flight(shipped, 0, False)
+    shared = tuning.score_flight(shipped.replace(output_drift_variance=0.0), 0, False)
+    for index in (2, 3):   # P3, T44 (measured 0.38 -> 0.09 and 0.34 -> 0.14 %)
+        assert drifting.one_step_maximum_pct[index] < 0.5 * shared.one_step_maximum_pct[index]
+    # the state equation is the same: its one-step errors hardly move
+    np.testing.assert_allclose(drifting.one_step_maximum_pct[:2], shared.one_step_maximum_pct[:2],
+                               rtol=0.05)
+

@@ -113,6 +113,11 @@ CORRUPTIONS = {
                           'non-finite'),
     'P not positive definite': (rewritten(_negate_p), 'positive definite'),
     'P not symmetric': (rewritten(_skew_p), 'not symmetric'),
+    'output covariance not positive definite': (
+        rewritten(lambda m, a: a['p_output'].__imul__(-1.0)), 'p_output is not positive'),
+    'output covariance not symmetric': (
+        rewritten(lambda m, a: a['p_output'].__setitem__((0, -1), a['p_output'][0, -1] + 1.0)),
+        'p_output is not symmetric'),
     'last_k = 1999.5': (rewritten(lambda m, a: m.update(last_k=1999.5)), 'last_k'),
     'negative counter': (rewritten(lambda m, a: m['counters'].update(updates=-3)),
                          "counter 'updates'"),

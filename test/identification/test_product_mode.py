@@ -113,14 +113,15 @@ def test_first_sample_gives_the_persistence_prior():
 
 
 # ------------------------------------------------------------------------------ identification
-@pytest.mark.parametrize('method, forgetting, tol_pct, tol', [
-    ('none', 1.0, 1e-4, 2e-4), ('directional', 1.0, 1e-4, 2e-4),
-    # forgetting keeps adapting to the newest samples: close, not exact
-    ('directional', 0.97, 1e-3, 1e-3), ('exponential', 0.999, 1e-2, 5e-3)])
-def test_identifies_a_plant_in_its_model_class(method, forgetting, tol_pct, tol):
+@pytest.mark.parametrize('method, forgetting, drift, tol_pct, tol', [
+    ('none', 1.0, 2e-2, 1e-4, 2e-4), ('directional', 1.0, 2e-2, 1e-4, 2e-4),
+    # forgetting keeps adapting to the newest samples: close, not exact (exponential
+    # forgetting widens P in every direction by itself: without the output random walk)
+    ('directional', 0.97, 2e-2, 1e-3, 1e-3), ('exponential', 0.999, 0.0, 1e-2, 5e-3)])
+def test_identifies_a_plant_in_its_model_class(method, forgetting, drift, tol_pct, tol):
     config = product_config(prefilter_tau_s=0.0, linearization='frozen', delta_pct=0.0,
                             forgetting_method=method, forgetting=forgetting,
-                            prior_variance=1e6)
+                            prior_variance=1e6, output_drift_variance=drift)
     plant = AffinePlant(config)
     x, u, y = plant.simulate(4000)
     ident = MLOSELM(config)
@@ -159,6 +160,38 @@ def test_directional_forgetting_keeps_the_prior_in_unexcited_directions():
     for _ in range(200):
         pk.update_exponential(plain, phi, 0.9, 1e9)
     assert plain[1, 1] > 1e6            # exponential forgetting winds up unexcited directions
+
+
+def test_output_covariance_without_drift_is_the_state_covariance():
+    config = product_config(output_drift_variance=0.0)
+    x, u, y = AffinePlant(config).simulate(1500)
+    x, u, y = _noisy(x, 4), _noisy(u, 5), _noisy(y, 6)
+    shared, drifting = MLOSELM(config), MLOSELM(config.replace(output_drift_variance=2e-2))
+    run(shared, x, u, y)
+    run(drifting, x, u, y)
+    np.testing.assert_array_equal(shared.P_output, shared.P)   # one covariance, bit for bit
+    # the random walk touches the output equation only: the state equation is the same
+    nx = 2
+    np.testing.assert_array_equal(drifting.beta[:, :nx], shared.beta[:, :nx])
+    np.testing.assert_array_equal(drifting.P, shared.P)
+    assert not np.allclose(drifting.P_output, drifting.P)
+    # ... whose diagonal grows only up to the prior variance
+    assert np.diag(drifting.P_output).max() <= config.prior_variance + 2e-2
+    assert drifting.covariance_health()['output_positive_definite']
+
+
+def test_output_drift_follows_an_output_change_faster():
+    peaks = {}
+    for drift in (0.0, 2e-2):
+        config = product_config(warmup_samples=50, gate_sigma=0.0, output_drift_variance=drift)
+        plant = AffinePlant(config)
+        x, u, y = plant.simulate(900)
+        ident = MLOSELM(config)
+        run(ident, x, u, y)
+        shifted = run(ident, x, u, y * 1.05, start=900)   # outputs 5 % up at once
+        peaks[drift] = max(r.model.health.error_pct[2:].max() for r in shifted[:300])
+    # the running a-priori error of P3 and T44 peaks at a third (measured 0.82 against 2.41 %)
+    assert peaks[2e-2] < 0.5 * peaks[0.0], peaks
 
 
 def test_efra_keeps_p_between_its_bounds_without_excitation():
@@ -322,10 +355,11 @@ def test_health_tells_warm_up_error_and_instability():
     # a plant that changes abruptly (outputs 5 % up): gated as a sensor fault first ...
     shifted = run(ident, x, u, y * 1.05, start=900)
     assert all('sensor_fault' in r.model.health.reasons for r in shifted[1:50])
-    # ... and without the gate the running a-priori error goes above its limit
+    # ... and without the gate the running a-priori error goes above its limit (20 %: the
+    # output equation's random walk absorbs a 5 % change within the error's time constant)
     open_gate = MLOSELM(config.replace(gate_sigma=0.0))
     run(open_gate, x, u, y)
-    shifted = run(open_gate, x, u, y * 1.05, start=900)
+    shifted = run(open_gate, x, u, y * 1.2, start=900)
     assert any('error_high' in r.model.health.reasons for r in shifted[:200])
     assert shifted[-1].model.valid
 
@@ -394,6 +428,7 @@ def test_save_restore_continues_bit_identically(tmp_path):
         np.testing.assert_array_equal(a.model.A, b.model.A)
         np.testing.assert_array_equal(a.model.g, b.model.g)
     np.testing.assert_array_equal(restored.P, reference.P)
+    np.testing.assert_array_equal(restored.P_output, reference.P_output)
 
 
 def test_compiled_kernel_matches_its_python_execution():
@@ -422,6 +457,8 @@ def test_compiled_kernel_matches_its_python_execution():
     ({'warmup_samples': 2.5}, 'warmup_samples must be an integer'),
     ({'prefilter_tau_s': -0.1}, 'prefilter_tau_s'),
     ({'prior_variance': 0.0}, 'prior_variance'),
+    ({'output_drift_variance': -1e-3}, 'output_drift_variance'),
+    ({'output_drift_variance': 2.0}, 'output_drift_variance'),
 ])
 def test_bad_product_settings_are_refused(changes, match):
     with pytest.raises(ValueError, match=match):
@@ -451,5 +488,7 @@ def test_p_stays_spd_and_bounded_over_a_million_samples(method):
         assert health['positive_definite'], (k, health)
         assert health['asymmetry'] <= 1e-9 * health['max_eig'], (k, health)
         assert health['trace'] <= max(config.p_trace_max, 8 * config.prior_variance) * (1 + 1e-9)
+        assert health['output_positive_definite'], (k, health)
+        assert health['output_asymmetry'] <= 1e-9 * health['output_max_eig'], (k, health)
     assert ident.n_updates > 900_000
     assert np.all(np.isfinite(ident.beta))
