@@ -12,6 +12,8 @@ altitude and noise realization.
 (the shipped one with the given changes) on them: the a-priori k+5 forecast errors against
 the noise-free truth (Table 1's protocol), the one-step errors, the invalid fraction and the
 identified NG eigenvalue at the ends of the holds against the simulator's linearization.
+``--long`` flies instead one 30-min noisy tuning flight (flight 0's random profile continued,
+its own noise seed) and prints the k+5 errors per 3-min segment: drift over a long run.
 """
 
 import argparse
@@ -41,6 +43,11 @@ MIN_SPEED_CHANGE_MPS = 5.0
 DYNAMICS_HOLD_S = 10.0
 #: Further noise realizations of a flight use its noise seed plus this step per realization.
 REALIZATION_SEED_STEP = 10000
+#: The long tuning flight: duration (s), segments reported, and its noise seed's offset from
+#: the flight's own (a realization none of the short flights uses).
+LONG_DURATION_S = 1800.0
+LONG_SEGMENTS = 10
+LONG_SEED_OFFSET = 555
 
 
 def tuning_profile(seed: int, altitude_m: float,
@@ -90,15 +97,20 @@ class FlightScore:
 
 
 def tuning_flight(index: int, noisy: bool, duration_s: float = TUNING_DURATION_S,
-                  noise_pct: float = 0.2, realization: int = 0) -> Tuple[ScenarioData, Scenario]:
-    """Fly tuning flight ``index`` (0-3) with or without noise (realization 0, 1, ...)."""
+                  noise_pct: float = 0.2, realization: int = 0,
+                  seed_offset: int = 0) -> Tuple[ScenarioData, Scenario]:
+    """
+    Fly tuning flight ``index`` (0-3) with or without noise (realization 0, 1, ...).
+
+    The noise seed is the flight's + REALIZATION_SEED_STEP * ``realization`` + ``seed_offset``.
+    """
     if not 0 <= int(index) < len(TUNING_FLIGHTS):
         raise InputError(f'tuning flight {index} does not exist (0-{len(TUNING_FLIGHTS) - 1})')
     if int(realization) < 0:
         raise InputError(f'realization must be >= 0, got {realization}')
     profile_seed, altitude_m, noise_seed = TUNING_FLIGHTS[int(index)]
     profile = tuning_profile(profile_seed, altitude_m, duration_s)
-    seed = noise_seed + REALIZATION_SEED_STEP * int(realization)
+    seed = noise_seed + REALIZATION_SEED_STEP * int(realization) + int(seed_offset)
     data = simulate_scenario(profile, altitude_m, noisy, noise_pct, seed, duration_s)
     return data, profile
 
@@ -118,6 +130,44 @@ def score_flight(config: IdentifierConfig, index: int, noisy: bool,
                        tuple(map(float, stats[PRODUCT].maximum)),
                        tuple(map(float, one_step[PRODUCT].maximum)),
                        float(run.info['invalid_fraction']), eig)
+
+
+def long_flight(config: IdentifierConfig, index: int = 0,
+                duration_s: float = LONG_DURATION_S,
+                segments: int = LONG_SEGMENTS) -> List[Tuple[np.ndarray, np.ndarray]]:
+    """
+    Run ``config`` over one long noisy tuning flight; return (average %, maximum %) per segment.
+
+    The flight continues the random profile of tuning flight ``index`` for ``duration_s``
+    with 0.2 % noise from its noise seed + LONG_SEED_OFFSET; the a-priori k+5 forecast errors
+    (filtered start, against the noise-free truth) are split into ``segments`` equal parts.
+    """
+    if int(segments) < 1:
+        raise InputError(f'segments must be >= 1, got {segments}')
+    data, _ = tuning_flight(index, True, duration_s, seed_offset=LONG_SEED_OFFSET)
+    config = config.replace(sample_period_s=float(np.median(np.diff(data.t_s))))
+    run = run_mlos_elm(data, config, 5, PRODUCT, (), product_observer())
+    errors = np.abs(run.forecast - data.y_full_true) / np.abs(data.y_full_true) * 100.0
+    size = (data.n - 1) // int(segments)
+    parts = []
+    for i in range(int(segments)):
+        rows = errors[i * size:(i + 1) * size]
+        rows = rows[np.all(np.isfinite(rows), axis=1)]
+        parts.append((rows.mean(axis=0), rows.max(axis=0)))
+    return parts
+
+
+def long_table(parts: Sequence[Tuple[np.ndarray, np.ndarray]], duration_s: float) -> str:
+    """Return the per-segment errors of :func:`long_flight` as a Markdown table."""
+    step = duration_s / len(parts)
+    lines = ['| segment (s) | k+5 average % | k+5 maximum % |', '|---|---|---|']
+    for i, (avg, mx) in enumerate(parts):
+        lines.append(f'| {i * step:g}-{(i + 1) * step:g} | '
+                     + ' / '.join(f'{v:.4g}' for v in avg) + ' | '
+                     + ' / '.join(f'{v:.4g}' for v in mx) + ' |')
+    worst = np.max([mx for _, mx in parts], axis=0)
+    lines.append('| **worst** | | ' + ' / '.join(f'{v:.4g}' for v in worst) + ' |')
+    return '\n'.join(lines) + '\n'
 
 
 def _score_job(job) -> FlightScore:
@@ -199,6 +249,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                              '1001-1004; more add seeds 10000 apart)')
     parser.add_argument('--duration-s', type=float, default=TUNING_DURATION_S)
     parser.add_argument('--workers', type=int, default=2)
+    parser.add_argument('--long', action='store_true',
+                        help='fly the 30-min noisy tuning flight instead (first of --flights;'
+                             ' --duration-s applies if given) and print its segments')
     args = parser.parse_args(argv)
     try:
         config = (IdentifierConfig.from_yaml(args.config) if args.config
@@ -207,6 +260,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         noise = {'both': (False, True), 'no': (False,), 'yes': (True,)}[args.noise]
         if args.realizations < 1:
             raise InputError(f'--realizations must be >= 1, got {args.realizations}')
+        if args.long:
+            duration = (LONG_DURATION_S if args.duration_s == TUNING_DURATION_S
+                        else args.duration_s)
+            print(long_table(long_flight(config, args.flights[0], duration), duration), end='')
+            return 0
         scores = score(config, args.flights, noise, args.duration_s, args.workers,
                        args.realizations)
     except (InputError, TypeError, ValueError) as error:

@@ -91,3 +91,22 @@ def test_the_output_random_walk_cuts_the_one_step_output_maxima_at_the_ramp_ends
     np.testing.assert_allclose(drifting.one_step_maximum_pct[:2], shared.one_step_maximum_pct[:2],
                                rtol=0.05)
 
+
+def test_the_long_tuning_flight_reports_reproducible_segments(capsys):
+    config = IdentifierConfig()
+    parts = tuning.long_flight(config, 0, duration_s=60.0, segments=3)
+    again = tuning.long_flight(config, 0, duration_s=60.0, segments=3)
+    assert len(parts) == 3
+    for (avg, mx), (avg2, mx2) in zip(parts, again):
+        np.testing.assert_array_equal(avg, avg2)
+        np.testing.assert_array_equal(mx, mx2)
+        assert np.all(np.isfinite(mx)) and np.all(avg <= mx) and np.all(avg > 0.0)
+    # its own noise: not the short flight's
+    short = tuning.score_flight(config, 0, True, duration_s=60.0)
+    assert not np.isclose(max(mx[2] for _, mx in parts), short.maximum_pct[2])
+    assert tuning.main(['--long', '--duration-s', '30', '--flights', '1']) == 0
+    out = capsys.readouterr().out
+    assert out.count('\n') == 2 + tuning.LONG_SEGMENTS + 1 and '**worst**' in out
+    with pytest.raises(InputError, match='segments'):
+        tuning.long_flight(config, 0, duration_s=30.0, segments=0)
+    assert tuning.main(['--long', '--flights', '9']) == 2
