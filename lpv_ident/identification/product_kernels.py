@@ -145,25 +145,31 @@ def update_directional(p_mat, phi, mu):
 
     R(k) = R(k-1) + eps phi phi^T with eps = mu - (1 - mu)/r, r = phi^T P phi: information is
     forgotten only along the new regressor, so unexcited directions keep their prior. By
-    Sherman-Morrison P(k) = P - P phi phi^T P / (1/eps + r); returns the gain P(k) phi.
+    Sherman-Morrison P(k) = P - P phi phi^T P / (1/eps + r); returns the gain
+    P(k) phi = P phi (1 - r / (1/eps + r)).
     """
     n = phi.size
     p_phi = _times(p_mat, phi)
     r = 0.0
     for a in range(n):
         r += phi[a] * p_phi[a]
+    gain = p_phi.copy()
     if r > 1e-300:
         eps = mu - (1.0 - mu) / r
         denominator = 1.0 / eps + r
         for a in range(n):
             for c in range(n):
                 p_mat[a, c] -= p_phi[a] * p_phi[c] / denominator
+        # P(k) phi = P phi (1 - r / (1/eps + r)), without a second product
+        scale = 1.0 - r / denominator
+        for a in range(n):
+            gain[a] = p_phi[a] * scale
     for a in range(n):
         for c in range(a + 1, n):
             mean = 0.5 * (p_mat[a, c] + p_mat[c, a])
             p_mat[a, c] = mean
             p_mat[c, a] = mean
-    return _times(p_mat, phi)
+    return gain
 
 
 @njit(cache=True)
