@@ -124,16 +124,20 @@ def replay(path, stage: IdentifierStage, horizon: int = 5,
     return result
 
 
-class RecordedModels(dict):
-    """``{k: data}`` of a bag's models; ``undecodable`` counts those that did not decode."""
+class RecordedMessages(dict):
+    """
+    ``{k: data}`` of one bag topic's messages (models, forecast errors) by sample index.
+
+    ``undecodable`` counts the messages that did not decode.
+    """
 
     undecodable: int = 0
 
 
-def recorded_models(path, model_topic: Optional[str] = None) -> RecordedModels:
+def recorded_models(path, model_topic: Optional[str] = None) -> RecordedMessages:
     """Return ``{k: data}`` of the model messages in the bag (decoded and checked)."""
     topic = model_topic or find_topic(path, MULTI_ARRAY, 'model')
-    models = RecordedModels()
+    models = RecordedMessages()
     decoder, reader = SerializedModelDecoder(), MultiArrayReader()   # straight from the bytes
     for message in bag.read_messages(path, topics=[topic]):
         try:
@@ -143,7 +147,7 @@ def recorded_models(path, model_topic: Optional[str] = None) -> RecordedModels:
     return models
 
 
-def recorded_forecast_errors(path, error_topic: Optional[str] = None) -> RecordedModels:
+def recorded_forecast_errors(path, error_topic: Optional[str] = None) -> RecordedMessages:
     """
     Return ``{k: [horizon, error % ...]}`` of the bag's forecast error messages.
 
@@ -154,9 +158,9 @@ def recorded_forecast_errors(path, error_topic: Optional[str] = None) -> Recorde
         found = [t for t, kind in bag.bag_topics(path).items()
                  if kind == JOINT_STATE and t.rsplit('/', 1)[-1] == 'forecast_error']
         if len(found) != 1:
-            return RecordedModels()
+            return RecordedMessages()
         error_topic = found[0]
-    errors = RecordedModels()
+    errors = RecordedMessages()
     for message in bag.read_messages(path, topics=[error_topic]):
         try:
             msg = bag.deserialize(message.rawdata, JOINT_STATE)
