@@ -62,11 +62,16 @@ def find_bags(directory) -> List[Path]:
 
 
 def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str] = None,
-               horizon: int = 5, node_params_file: Optional[str] = None) -> BagReport:
+               horizon: Optional[int] = None, node_params_file: Optional[str] = None,
+               predictor_params_file: Optional[str] = None,
+               start_state: Optional[str] = None) -> BagReport:
     """
     Replay one bag (in whichever process calls it) and compare with its recorded models.
 
-    ``node_params_file`` holds the identifier node's sequence guard bounds (as for one bag).
+    ``node_params_file`` holds the identifier node's sequence guard bounds, and the predictor
+    stage is built from ``predictor_params_file`` with ``horizon`` and ``start_state``
+    overriding it, as for one bag (:func:`lpv_ident.ros.replay.predictor_stage`; none: the
+    predictor node's defaults).
     """
     path = Path(path)
     report = BagReport(path.name)
@@ -78,9 +83,12 @@ def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str]
                                    one_bag.guard_settings(node_params_file))
         # Models up to the restored state's last sample predate the replay: not compared.
         restored_k = stage.guard.last_k if restored else None
+        predictor = one_bag.predictor_stage(predictor_params_file, stage.guard.settings,
+                                            horizon, start_state)
         has_models = any(kind == one_bag.MULTI_ARRAY and topic.rsplit('/', 1)[-1] == 'model'
                          for topic, kind in bag.bag_topics(path).items())
-        result = one_bag.replay(path, stage, horizon, keep_models=has_models)
+        result = one_bag.replay(path, stage, predictor.horizon, keep_models=has_models,
+                                predictor=predictor)
         report.samples, report.rejected = result.n_samples, result.n_rejected
         report.models = stage.n_models
         report.forecasts, report.scored = result.n_forecasts, result.n_errors
@@ -104,10 +112,13 @@ def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str]
 
 
 def replay_all(bags: Sequence[Path], jobs: int, params_file: Optional[str] = None,
-               state_dir: Optional[str] = None, horizon: int = 5,
-               node_params_file: Optional[str] = None) -> List[BagReport]:
+               state_dir: Optional[str] = None, horizon: Optional[int] = None,
+               node_params_file: Optional[str] = None,
+               predictor_params_file: Optional[str] = None,
+               start_state: Optional[str] = None) -> List[BagReport]:
     """Replay ``bags``, ``jobs`` at a time in worker processes (1: in this process)."""
-    args = [(str(b), params_file, state_dir, horizon, node_params_file) for b in bags]
+    args = [(str(b), params_file, state_dir, horizon, node_params_file, predictor_params_file,
+             start_state) for b in bags]
     if jobs <= 1 or len(bags) <= 1:
         return [replay_bag(*a) for a in args]
     with ProcessPoolExecutor(max_workers=min(jobs, len(bags))) as pool:
@@ -174,6 +185,10 @@ def main(argv=None) -> int:
     parser.add_argument('--state-dir', default='',
                         help='start each bag from <state-dir>/<bag name>.npz when present')
     args = parser.parse_args(argv)
+    if args.predictor_params_file and not Path(args.predictor_params_file).is_file():
+        print(f'replay_bag: predictor params file {args.predictor_params_file} does not exist',
+              file=sys.stderr)
+        return 2
     try:
         bags = find_bags(args.directory)
     except InputError as exc:
@@ -185,8 +200,8 @@ def main(argv=None) -> int:
         return 2
     start = time.perf_counter()
     reports = replay_all(bags, args.jobs, args.params_file or None, args.state_dir or None,
-                         5 if args.horizon is None else args.horizon,
-                         args.node_params_file or None)
+                         args.horizon, args.node_params_file or None,
+                         args.predictor_params_file or None, args.start_state)
     print(report_table(reports, time.perf_counter() - start, max(1, min(args.jobs,
                                                                         len(bags)))))
     if any(r.problem for r in reports):

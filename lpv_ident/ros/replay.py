@@ -227,7 +227,7 @@ def make_stage(params_file: Optional[str], state_file: Optional[str],
 
 
 def add_stage_options(parser: argparse.ArgumentParser) -> None:
-    """Add the options every replay takes: the identifier's parameters and the horizon."""
+    """Add the options every replay takes: the identifier's and the predictor's parameters."""
     config = config_dir()   # the source tree's, else the installed package's
     parser.add_argument('--params-file', default=str(config / 'identifier.yaml'),
                         help='identifier parameters (those of the live run; default: the '
@@ -237,6 +237,13 @@ def add_stage_options(parser: argparse.ArgumentParser) -> None:
                         help='identifier node parameters: the sequence guard bounds')
     parser.add_argument('--horizon', type=int, default=None,
                         help="forecast steps (default: the predictor params file's, else 5)")
+    default_predictor = config / 'predictor.yaml'
+    parser.add_argument('--predictor-params-file',
+                        default=str(default_predictor) if default_predictor.is_file() else '',
+                        help='predictor node parameters (those of the live run): horizon, '
+                             'window, start_state, observer settings')
+    parser.add_argument('--start-state', choices=START_STATES, default=None,
+                        help="the forecasts' start (default: the predictor params file's)")
 
 
 def main(argv=None) -> int:
@@ -248,13 +255,6 @@ def main(argv=None) -> int:
                         help='start from this saved identifier state instead')
     parser.add_argument('--sample-topic', default=None)
     parser.add_argument('--model-topic', default=None)
-    default_predictor = config_dir() / 'predictor.yaml'
-    parser.add_argument('--predictor-params-file',
-                        default=str(default_predictor) if default_predictor.is_file() else '',
-                        help='predictor node parameters (those of the live run): horizon, '
-                             'window, start_state, observer settings')
-    parser.add_argument('--start-state', choices=START_STATES, default=None,
-                        help="the forecasts' start (default: the predictor params file's)")
     parser.add_argument('--error-topic', default=None,
                         help="recorded forecast errors (default: the bag's .../forecast_error)")
     args = parser.parse_args(argv)

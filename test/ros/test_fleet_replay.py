@@ -95,3 +95,31 @@ def test_one_bag_is_the_one_bag_replay(bags, capsys):
     assert 'replayed 150 samples from /engine01/sample' in out
     assert '150/150 bit-identical' in out
     assert fleet_replay.main([str(bags / 'engine03'), '--params-file', '']) == 1
+
+
+def test_the_directory_replay_builds_its_predictors_from_the_predictor_params(bags, tmp_path,
+                                                                              capsys):
+    for name in ('engine03', 'engine04'):
+        for item in (bags / name).iterdir():
+            item.unlink()
+        (bags / name).rmdir()
+    found = fleet_replay.find_bags(bags)
+    filtered = fleet_replay.replay_all(found, jobs=1)
+    measured = fleet_replay.replay_all(found, jobs=1, start_state='measured')
+    params = tmp_path / 'predictor.yaml'
+    params.write_text('/**/predictor:\n  ros__parameters:\n    horizon: 3\n'
+                      '    start_state: measured\n')
+    from_file = fleet_replay.replay_all(found, jobs=2, predictor_params_file=str(params))
+    for a, b, c in zip(filtered, measured, from_file):
+        assert a.errors_pct != b.errors_pct          # the start state reaches the forecasts
+        assert (a.scored, b.scored, c.scored) == (145, 145, 147)   # horizon 3 from the file
+        assert a.compared == c.compared and a.different == c.different == 0 or not a.recorded
+    # the same as the one-bag replay with those parameters
+    alone = replay.replay(found[0], IdentifierStage(MLOSELM(IdentifierConfig())),
+                          predictor=replay.predictor_stage(str(params), replay.GuardSettings()))
+    assert {n: m for n, (m, _) in from_file[0].errors_pct.items()} == dict(
+        zip(alone.errors.names, alone.errors.mean_abs()))
+    assert fleet_replay.main([str(bags), '--params-file', '', '--start-state', 'measured']) == 0
+    assert fleet_replay.main([str(bags), '--predictor-params-file', str(tmp_path / 'no.yaml')]
+                             ) == 2
+    assert 'predictor params file' in capsys.readouterr().err
