@@ -73,7 +73,7 @@ def identify(config: IdentifierConfig, data: Dict[str, np.ndarray], horizon: int
     y = np.c_[[data[n] for n in config.output_names]].T
     y_true = np.c_[[truth[n] for n in config.state_names + config.output_names]].T
     if start_state not in START_STATES:
-        raise InputError(f"start_state must be 'filtered' or 'measured', got {start_state!r}")
+        raise InputError(f'start_state must be one of {START_STATES}, got {start_state!r}')
     ident = MLOSELM(config)
     observer = StateObserver(ident.nx, len(config.input_names), len(config.output_names))
     models, starts = [], []

@@ -26,6 +26,7 @@ from lpv_ident.engine.scenario import Scenario
 from lpv_ident.evaluation.experiment import (dynamics_rows, PRODUCT, product_observer,
                                              run_mlos_elm, ScenarioData, simulate_scenario,
                                              summarize_all, Y_NAMES)
+from lpv_ident.evaluation.metrics import error_stats
 from lpv_ident.identification.config import IdentifierConfig
 from lpv_ident.utils.validation import InputError
 import numpy as np
@@ -147,13 +148,14 @@ def long_flight(config: IdentifierConfig, index: int = 0,
     data, _ = tuning_flight(index, True, duration_s, seed_offset=LONG_SEED_OFFSET)
     config = config.replace(sample_period_s=float(np.median(np.diff(data.t_s))))
     run = run_mlos_elm(data, config, 5, PRODUCT, (), product_observer())
-    errors = np.abs(run.forecast - data.y_full_true) / np.abs(data.y_full_true) * 100.0
     size = (data.n - 1) // int(segments)
     parts = []
     for i in range(int(segments)):
-        rows = errors[i * size:(i + 1) * size]
-        rows = rows[np.all(np.isfinite(rows), axis=1)]
-        parts.append((rows.mean(axis=0), rows.max(axis=0)))
+        rows = slice(i * size, (i + 1) * size)
+        forecast, truth = run.forecast[rows], data.y_full_true[rows]
+        mask = np.all(np.isfinite(forecast), axis=1)
+        stats = error_stats(forecast[mask], truth[mask], Y_NAMES)
+        parts.append((stats.average, stats.maximum))
     return parts
 
 
@@ -247,7 +249,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--realizations', type=int, default=1,
                         help='noise realizations per noisy flight (1: the noise seeds '
                              '1001-1004; more add seeds 10000 apart)')
-    parser.add_argument('--duration-s', type=float, default=TUNING_DURATION_S)
+    parser.add_argument('--duration-s', type=float, default=None,
+                        help=f'flight duration, s (default {TUNING_DURATION_S:g}; with --long '
+                             f'{LONG_DURATION_S:g})')
     parser.add_argument('--workers', type=int, default=2)
     parser.add_argument('--long', action='store_true',
                         help='fly the 30-min noisy tuning flight instead (first of --flights;'
@@ -261,11 +265,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.realizations < 1:
             raise InputError(f'--realizations must be >= 1, got {args.realizations}')
         if args.long:
-            duration = (LONG_DURATION_S if args.duration_s == TUNING_DURATION_S
-                        else args.duration_s)
+            duration = LONG_DURATION_S if args.duration_s is None else args.duration_s
             print(long_table(long_flight(config, args.flights[0], duration), duration), end='')
             return 0
-        scores = score(config, args.flights, noise, args.duration_s, args.workers,
+        duration = TUNING_DURATION_S if args.duration_s is None else args.duration_s
+        scores = score(config, args.flights, noise, duration, args.workers,
                        args.realizations)
     except (InputError, TypeError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)

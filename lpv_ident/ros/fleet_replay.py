@@ -25,6 +25,7 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from lpv_ident.ros import bag, replay as one_bag
+from lpv_ident.ros.sequence_guard import GuardSettings
 from lpv_ident.utils.validation import InputError
 
 
@@ -185,11 +186,10 @@ def main(argv=None) -> int:
     parser.add_argument('--state-dir', default='',
                         help='start each bag from <state-dir>/<bag name>.npz when present')
     args = parser.parse_args(argv)
-    if args.predictor_params_file and not Path(args.predictor_params_file).is_file():
-        print(f'replay_bag: predictor params file {args.predictor_params_file} does not exist',
-              file=sys.stderr)
-        return 2
     try:
+        # the predictor's parameters checked once here, as every worker builds them again
+        one_bag.predictor_stage(args.predictor_params_file or None, GuardSettings(),
+                                args.horizon, args.start_state)
         bags = find_bags(args.directory)
     except InputError as exc:
         print(f'replay_bag: {exc}', file=sys.stderr)

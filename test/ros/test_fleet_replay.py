@@ -47,6 +47,14 @@ def bags(tmp_path):
     return root
 
 
+def remove_bags(root, *names):
+    """Delete the bags ``names`` from ``root`` (the tampered and the broken one)."""
+    for name in names:
+        for item in (root / name).iterdir():
+            item.unlink()
+        (root / name).rmdir()
+
+
 def rows_of(out):
     return {line.split()[0]: line.split() for line in out.splitlines()
             if line.strip().startswith('engine')}
@@ -68,10 +76,7 @@ def test_a_directory_of_bags_replays_in_parallel_with_a_combined_report(bags, ca
 
 
 def test_parallel_and_sequential_replays_agree_and_match_the_one_bag_replay(bags):
-    for name in ('engine03', 'engine04'):
-        for item in (bags / name).iterdir():
-            item.unlink()
-        (bags / name).rmdir()
+    remove_bags(bags, 'engine03', 'engine04')
     found = fleet_replay.find_bags(bags)
     parallel = fleet_replay.replay_all(found, jobs=2)
     sequential = fleet_replay.replay_all(found, jobs=1)
@@ -99,10 +104,7 @@ def test_one_bag_is_the_one_bag_replay(bags, capsys):
 
 def test_the_directory_replay_builds_its_predictors_from_the_predictor_params(bags, tmp_path,
                                                                               capsys):
-    for name in ('engine03', 'engine04'):
-        for item in (bags / name).iterdir():
-            item.unlink()
-        (bags / name).rmdir()
+    remove_bags(bags, 'engine03', 'engine04')
     found = fleet_replay.find_bags(bags)
     filtered = fleet_replay.replay_all(found, jobs=1)
     measured = fleet_replay.replay_all(found, jobs=1, start_state='measured')
