@@ -158,6 +158,7 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> int:
         return EXIT_START_FAILED
     finally:
         _teardown(executor, node)
+        STOP.ignore_from_now()   # a late signal must not kill the finalizing interpreter
 
 
 def _teardown(executor: Optional[Executor], node) -> None:

@@ -60,6 +60,18 @@ class StopSignals:
         if self._exit_as is not None:
             self.exit_now(self._exit_as)
 
+    def ignore_from_now(self) -> None:
+        """
+        Ignore SIGINT and SIGTERM for the rest of the process (it is ending).
+
+        At exit CPython restores the default action of every signal with a Python handler, so a
+        second Ctrl-C (``ros2 launch`` forwards one after the terminal's) arriving while the
+        interpreter finalizes (DDS teardown) killed the process with status -2; SIG_IGN is
+        left in place.
+        """
+        for sig in SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+
     def exit_now(self, who: str) -> None:
         """End the process with status 0 after one line saying so (only the block's cleanup)."""
         if self._cleanup is not None:
