@@ -4,8 +4,8 @@ Command line entry point of the evaluation: ``evaluate --output-dir DIR [options
 Runs the paper's Figure 3 scenario at the chosen altitudes with and without 0.2 % noise for
 MLOS-ELM (paper and product mode), EME and RLS (see :mod:`lpv_ident.evaluation.experiment`),
 the robustness studies of :mod:`lpv_ident.evaluation.robustness` (noise and seed sweeps, the
-long run, the two-state plant) and writes table1.md, table1.csv, report.md and the figures
-(:mod:`lpv_ident.evaluation.report`) into DIR.
+long run, the two-state plant, noise levels 0.05-1 %) and writes table1.md, table1.csv,
+report.md and the figures (:mod:`lpv_ident.evaluation.report`) into DIR.
 """
 
 import argparse
@@ -51,6 +51,12 @@ def build_parser() -> argparse.ArgumentParser:
                              'no sweeps)')
     parser.add_argument('--long-run-flights', type=int, default=10,
                         help='back-to-back noisy flights of the long run (10 = 30 min; 0 = none)')
+    parser.add_argument('--noise-levels', type=float, nargs='*',
+                        default=list(robustness.NOISE_LEVELS_PCT),
+                        help='sensor-noise bounds (%%) of the noise-level sweep at '
+                             f'{robustness.NOISE_LEVEL_ALTITUDE_M:g} m (default: '
+                             + ' '.join(f'{v:g}' for v in robustness.NOISE_LEVELS_PCT)
+                             + '; none given = no sweep)')
     parser.add_argument('--no-two-state', action='store_true',
                         help='skip the dynamics check on the two-state plant')
     parser.add_argument('--seed', type=int, default=0, help='noise seed base (0)')
@@ -72,6 +78,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                                       product=not args.no_product, warmup_s=args.warmup_s)
         if args.seeds < 0 or args.long_run_flights < 0:
             raise InputError('--seeds and --long-run-flights must be >= 0')
+        if not all(0.0 < level <= 10.0 for level in args.noise_levels):
+            raise InputError(f'--noise-levels must be in (0, 10] %, got {args.noise_levels}')
     except InputError as exc:
         print(f'evaluate: {exc}', file=sys.stderr)
         return 2
@@ -86,6 +94,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                                                               'placement', args.workers)
         if args.long_run_flights and True in noise:
             extras['long_run'] = robustness.long_run(settings, args.long_run_flights)
+        if args.noise_levels and True in noise:
+            extras['noise_levels'] = robustness.noise_level_sweep(
+                settings, args.noise_levels, workers=args.workers)
         if not args.no_two_state:
             extras['two_state'] = robustness.two_state_dynamics(settings, args.workers)
     paths = write_report(results, Path(args.output_dir), extras)

@@ -452,6 +452,24 @@ def long_run_table(long) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def noise_level_table(levels) -> str:
+    """Markdown table of the noise-level sweep: one row per noise bound, methods side by side."""
+    methods = list(levels[0].stats)
+    head = ' | '.join(f'{m} average / maximum ng, np, P3, T44 (%)' for m in methods)
+    lines = [f'| noise bound | {head} | product invalid |',
+             '|---|' + '---|' * len(methods) + '---|']
+    for level in levels:
+        cells = [' / '.join(f'{v:.3g}' for v in level.stats[m].average) + '<br>'
+                 + ' / '.join(f'{v:.3g}' for v in level.stats[m].maximum) for m in methods]
+        lines.append(f'| {level.noise_pct:g} % | ' + ' | '.join(cells)
+                     + f' | {level.invalid_fraction:.3f} |')
+    altitude = levels[0].altitude_m
+    lines.append(f'\nOne Figure 3 flight at {altitude:g} m, the same noise draws scaled to each '
+                 'bound; product mode from the filtered start, RLS and paper mode from the '
+                 'measured state.')
+    return '\n'.join(lines) + '\n'
+
+
 def _pick(results: Sequence[CaseResult], altitude_m: float, noisy: bool) -> CaseResult:
     """Return the case closest to (altitude, noise), preferring the requested noise flag."""
     ranked = sorted(results, key=lambda r: (r.noisy != noisy, abs(r.altitude_m - altitude_m)))
@@ -597,7 +615,8 @@ def write_report(results: Sequence[CaseResult], out_dir: Path,
 
     ``extras`` may hold the robustness studies: ``noise_sweep`` and ``placement_sweep``
     (lists of :class:`~lpv_ident.evaluation.robustness.SweepResult`), ``long_run``
-    (:class:`~lpv_ident.evaluation.robustness.LongRunResult`) and ``two_state`` (dynamics rows).
+    (:class:`~lpv_ident.evaluation.robustness.LongRunResult`), ``two_state`` (dynamics rows)
+    and ``noise_levels`` (:class:`~lpv_ident.evaluation.robustness.NoiseLevelResult` list).
     """
     extras = extras or {}
     out_dir = Path(out_dir)
@@ -635,6 +654,9 @@ def write_report(results: Sequence[CaseResult], out_dir: Path,
             text += [f'## {title}', '', sweep_table(extras[key])]
     if extras.get('long_run') is not None:
         text += ['## Long run (product mode, noisy)', '', long_run_table(extras['long_run'])]
+    if extras.get('noise_levels'):
+        text += ['## Noise levels (sensor-noise bound 0.05-1 %)', '',
+                 noise_level_table(extras['noise_levels'])]
     text += ['## Figures', '']
     text += [f'- {key}: {p.name}' for key, p in paths.items() if key.startswith('figure')]
     timing = ', '.join(f'{r.altitude_m:g} m {"noisy" if r.noisy else "clean"} '

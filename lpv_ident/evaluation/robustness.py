@@ -9,6 +9,9 @@ Evaluation that cannot flatter: seeds, noise realizations, long runs, the two-st
 - :func:`two_state_dynamics`: the identified NG and NP modes and NG gain against the
   linearization of the two-state plant (no heat-sink lag), where the identifier's two-state
   structure can be exact.
+- :func:`noise_level_sweep`: product mode, RLS and paper mode on one Figure 3 flight with the
+  sensor-noise bound from 0.05 % to 1 % (Table 1 has 0.2 % only): how the errors scale with
+  noise a user's sensors may have.
 
 Every figure is a-priori (forecasts of the model available at k) against the noise-free
 simulator, as in :mod:`lpv_ident.evaluation.experiment`.
@@ -18,12 +21,13 @@ from dataclasses import dataclass, replace
 import multiprocessing
 from typing import Dict, List, Sequence, Tuple
 
+from lpv_ident.evaluation.baselines.rls import RLSConfig
 from lpv_ident.evaluation.experiment import (case_seed, dynamics_rows, DYNAMICS_TIMES_S,
                                              EvaluationSettings, identifier_config, PAPER,
                                              PRODUCT, product_config, product_observer,
-                                             run_mlos_elm, simulate_figure3, Y_NAMES)
+                                             run_mlos_elm, run_rls, simulate_figure3, Y_NAMES)
 from lpv_ident.evaluation.metrics import error_stats, ErrorStats
-from lpv_ident.utils.validation import as_scalar
+from lpv_ident.utils.validation import as_array, as_scalar, InputError
 import numpy as np
 
 
@@ -136,3 +140,53 @@ def two_state_dynamics(settings: EvaluationSettings, workers: int = 2) -> List[d
     flat = replace(settings, heat_sink=False)
     jobs = [(altitude, noisy, flat) for altitude, noisy in settings.cases()]
     return [row for rows in _map(_two_state_job, jobs, workers) for row in rows]
+
+
+#: Sensor-noise bounds of :func:`noise_level_sweep`, % (uniform +-bound, as Table 1's 0.2 %).
+NOISE_LEVELS_PCT = (0.05, 0.1, 0.2, 0.5, 1.0)
+#: Altitude of the noise-level sweep, m (the long run's).
+NOISE_LEVEL_ALTITUDE_M = 2000.0
+#: Offset of the sweep's noise seed from the Table 1 case's (one draw, scaled per level).
+NOISE_LEVEL_SEED_OFFSET = 15485863
+
+
+@dataclass(frozen=True)
+class NoiseLevelResult:
+    """One noise level: k+p statistics per method and product mode's invalid fraction."""
+
+    noise_pct: float
+    altitude_m: float
+    stats: Dict[str, ErrorStats]
+    invalid_fraction: float
+
+
+def _noise_level_job(job) -> NoiseLevelResult:
+    noise_pct, altitude_m, settings = job
+    seed = case_seed(altitude_m, True, settings.seed + NOISE_LEVEL_SEED_OFFSET)
+    data = simulate_figure3(altitude_m, True, noise_pct, seed, settings.duration_s)
+    horizon = int(settings.horizon)
+    paper_config = identifier_config(data, settings)
+    runs = (run_mlos_elm(data, product_config(data), horizon, PRODUCT, (), product_observer()),
+            run_rls(data, RLSConfig(forgetting=settings.rls_forgetting), horizon, paper_config),
+            run_mlos_elm(data, paper_config, horizon, PAPER))
+    return NoiseLevelResult(float(noise_pct), float(altitude_m),
+                            {run.name: _statistics(data, run) for run in runs},
+                            runs[0].info['invalid_fraction'])
+
+
+def noise_level_sweep(settings: EvaluationSettings, levels_pct: Sequence[float] = NOISE_LEVELS_PCT,
+                      altitude_m: float = NOISE_LEVEL_ALTITUDE_M,
+                      workers: int = 2) -> List[NoiseLevelResult]:
+    """
+    Fly the Figure 3 flight at ``altitude_m`` once per noise bound in ``levels_pct`` (%).
+
+    Every level uses the same noise seed, so the draws are the same and only their bound
+    changes. Product mode forecasts from the filtered start, RLS and paper mode from the
+    measured state (as in Table 1).
+    """
+    levels = as_array('levels_pct', levels_pct, (None,))
+    if levels.size == 0 or not np.all((levels > 0.0) & (levels <= 10.0)):
+        raise InputError(f'noise levels must be in (0, 10] %, got {levels.tolist()}')
+    altitude_m = as_scalar('altitude_m', altitude_m, -500.0, 6000.0)
+    jobs = [(float(level), altitude_m, settings) for level in levels]
+    return _map(_noise_level_job, jobs, workers)
