@@ -278,9 +278,12 @@ def initialize_prior(w_in, b_in, group, n_x, n_u, bias, prior_variance, y_norm, 
 
 
 @njit(cache=True)
-def write_model(w_in, b_in, group, z_op, alpha_index, weights, n_x, n_u, frozen, out, base):
+def write_model(w_in, b_in, group, z_op, alpha_index, weights, n_x, n_u, frozen, out, base,
+                phi):
     """
     Write A, B, C, D, f, g about the operating point ``z_op`` (normalized [x, u]) at ``base``.
+
+    ``phi`` receives the regressor (Eq. 11) at ``z_op``, a by-product of the expansion.
 
     frozen: Eq. 9 at alpha = z_op[alpha] with the bias group's sums as f, g. local: the
     first-order expansion of the identified map F(z) = O(z) beta about z_op, i.e. the Eq. 9
@@ -299,6 +302,7 @@ def write_model(w_in, b_in, group, z_op, alpha_index, weights, n_x, n_u, frozen,
         g = int(group[j])
         zz = z_op[g] if g < n_reg else 1.0
         dh = h * (1.0 - h) * w_in[j]
+        phi[j] = zz * h
         for m in range(n_out):
             coeff[g, m] += weights[j, m] * h
             slope[m] += weights[j, m] * dh * zz
@@ -396,6 +400,7 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, p_output, me
     for i in range(n_reg):
         z_raw[i] = (raw[i] - center[i]) / half[i]
     o_vec = np.empty(n_hidden)
+    phi_prev = np.empty(n_hidden)   # regressor of the previous raw sample (gate, a priori)
     pred = np.empty(n_out)
     predicted = np.zeros(n_out)
     # ---------------------------------------------------------------- sensor-fault gate
@@ -411,8 +416,8 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, p_output, me
     if watching:
         # states: one step from the previous raw sample; outputs: the output map at this one
         z_prev = memory[o_zr:o_zr + n_reg].copy()
-        regressor(w_in, b_in, group, z_prev, z_prev[alpha_index], o_vec)
-        _outputs(o_vec, weights, n_out, pred)
+        regressor(w_in, b_in, group, z_prev, z_prev[alpha_index], phi_prev)
+        _outputs(phi_prev, weights, n_out, pred)
         predicted[:] = pred
         regressor(w_in, b_in, group, z_raw, z_raw[alpha_index], o_vec)
         _outputs(o_vec, weights, n_out, pred)
@@ -526,8 +531,8 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, p_output, me
         elif (train and memory[o_cnt + C_PREV_GATED] < 0.5 and not repeating
               and memory[o_cnt + C_FILTERED] >= settle and noise_known):
             out[1] = _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u,
-                            settings, weights, weights_prior, p_output, memory, offsets, o_vec,
-                            out)
+                            settings, weights, weights_prior, p_output, memory, offsets,
+                            phi_prev, watching, out)
             memory[o_cnt + C_TRAINED] += 1.0
         memory[o_cnt + C_PREV_GATED] = 0.0
         # history of filtered regressors for the instruments (ring buffer)
@@ -601,8 +606,9 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
     ofs_model = HEADER + 3 * n_out
     ofs_health = out.size - n_out
     out[3] = z_op[alpha_index]
+    o_vec = np.empty(n_hidden)   # the regressor at z_op, for the excitation measure below
     write_model(w_in, b_in, group, z_op, alpha_index, weights, n_x, n_u,
-                settings[S_FROZEN] > 0.5, out, ofs_model)
+                settings[S_FROZEN] > 0.5, out, ofs_model, o_vec)
     health = 0
     if memory[o_cnt + C_TRAINED] < settings[S_WARMUP]:
         health |= HEALTH_WARMING_UP
@@ -621,8 +627,6 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
     if gated_bits or memory[o_cnt + C_PREV_GATED] > 0.5:
         health |= HEALTH_SENSOR_FAULT
     # excitation of the present operating point: phi' P phi against its prior value
-    o_vec = np.empty(n_hidden)
-    regressor(w_in, b_in, group, z_op, z_op[alpha_index], o_vec)
     quad = 0.0
     norm2 = 0.0
     for a in range(n_hidden):
@@ -640,8 +644,13 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
 
 @njit(cache=True)
 def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, settings, weights,
-           weights_prior, p_output, memory, offsets, o_vec, out):
-    """Eqs. 12, 15-17 on the filtered pair (k-1 -> k); returns the outcome."""
+           weights_prior, p_output, memory, offsets, o_vec, o_vec_ready, out):
+    """
+    Eqs. 12, 15-17 on the filtered pair (k-1 -> k); returns the outcome.
+
+    ``o_vec`` is the regressor of the previous raw sample, already computed by the sensor
+    gate when ``o_vec_ready`` (same sample, same weights), otherwise computed here.
+    """
     n_hidden = w_in.size
     n_reg = n_x + n_u
     n_out = weights.shape[1] - n_hidden
@@ -651,8 +660,9 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
     # Honest a-priori output (Eq. 12 before the update) from the previous RAW sample, against
     # the raw target t = [x(k), y(k-1)] (Eq. 15); training uses the filtered pair below.
     alpha_index = int(settings[S_ALPHA])
-    z_prev = memory[o_zr:o_zr + n_reg].copy()
-    regressor(w_in, b_in, group, z_prev, z_prev[alpha_index], o_vec)
+    if not o_vec_ready:
+        z_prev = memory[o_zr:o_zr + n_reg].copy()
+        regressor(w_in, b_in, group, z_prev, z_prev[alpha_index], o_vec)
     decay = settings[S_HEALTH_DECAY]
     exceeded = False
     for m in range(n_out):
