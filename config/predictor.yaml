@@ -11,6 +11,9 @@
     observer_matching_samples: 100     # state innovation averaging window (covariance matching)
     observer_process_floor: 0.1        # smallest model error / sensor noise sigma
     observer_disturbance_samples: 25   # output disturbance innovation averaging window
+    # false: no forecast from a model the identifier marked not valid (counted as
+    # loss.models_dropped.invalid), so forecast / forecast_error hold trusted models only
+    forecast_invalid_models: true
     sample_durability: volatile   # 'transient_local' to also get a TL publisher's kept history
     diagnostics_period_s: 1.0
     # Sample order: the same rules and bounds as the identifier's (config/identifier_node.yaml).

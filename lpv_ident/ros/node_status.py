@@ -77,6 +77,7 @@ class PredictorStatus:
 
     def __init__(self):
         self._lost_seen = 0
+        self._invalid_seen = 0
 
     def report(self, stage: PredictorStage, models_rejected: int, samples_rejected: int,
                last_error: str) -> Status:
@@ -99,11 +100,18 @@ class PredictorStatus:
                                          stage.stats.max_abs):
                 values[f'mean_abs_error_pct.{name}'] = f'{mean:.6g}'
                 values[f'max_abs_error_pct.{name}'] = f'{worst:.6g}'
-        lost = (sum(stage.models_dropped.values()) + sum(stage.forecasts_unscored.values())
+        # models left out on purpose (forecast_invalid_models: false) are not losses
+        invalid = stage.models_dropped.get('invalid', 0)
+        lost = (sum(stage.models_dropped.values()) - invalid
+                + sum(stage.forecasts_unscored.values())
                 + stage.guard.samples_missing + sum(stage.samples_rejected.values()))
         grown, self._lost_seen = lost - self._lost_seen, lost
-        level = WARN if (models_rejected or grown) else OK
+        withheld, self._invalid_seen = invalid - self._invalid_seen, invalid
+        level = WARN if (models_rejected or grown or withheld) else OK
         message = 'forecasting' if stage.n_forecasts else 'waiting for models and samples'
+        if withheld:
+            message = (f'{withheld} model(s) not valid since last report, not forecast '
+                       '(loss.models_dropped.invalid)')
         if grown:
             message = (f'{grown} sample(s), model(s) or forecast(s) lost since last report '
                        '(loss.* keys)')

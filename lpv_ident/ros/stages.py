@@ -318,7 +318,8 @@ class ErrorStats:
 STAGE_PARAMETERS = {'horizon': 'horizon', 'window': 'window', 'start_state': 'start_state',
                     'observer_matching_samples': 'matching_samples',
                     'observer_process_floor': 'process_floor',
-                    'observer_disturbance_samples': 'disturbance_samples'}
+                    'observer_disturbance_samples': 'disturbance_samples',
+                    'forecast_invalid_models': 'forecast_invalid'}
 
 
 def stage_arguments(parameters: Dict[str, object]) -> Dict[str, object]:
@@ -342,14 +343,23 @@ class PredictorStage:
     of x(k) (every measured signal and the models' past; restarted from the measurement after
     a gap) and adds its output disturbance to the forecast outputs; 'measured' starts from
     the measured x(k) as Eq. 20 does.
+
+    ``forecast_invalid`` False drops the models whose health says not valid (product mode's
+    warm-up, error, covariance, stability, sensor-fault and excitation checks) after the
+    filter has seen them, counted as ``models_dropped['invalid']``: the forecasts and errors
+    are then those of trusted models only, the same values as with True.
     """
 
     def __init__(self, horizon: int = 5, window: int = 2000,
                  guard: Optional[GuardSettings] = None, start_state: str = 'filtered',
                  matching_samples: int = MATCHING_SAMPLES,
                  process_floor: float = PROCESS_FLOOR,
-                 disturbance_samples: int = DISTURBANCE_SAMPLES):
+                 disturbance_samples: int = DISTURBANCE_SAMPLES,
+                 forecast_invalid: bool = True):
         as_int('horizon', horizon, 1)
+        if not isinstance(forecast_invalid, (bool, np.bool_)):
+            raise InputError(f'forecast_invalid must be a bool, got {forecast_invalid!r}')
+        self.forecast_invalid = bool(forecast_invalid)
         if start_state not in START_STATES:
             raise InputError(f'start_state must be one of {START_STATES}, got {start_state!r}')
         # Checked now, not at the first model.
@@ -533,6 +543,10 @@ class PredictorStage:
                 offset = self.observer.disturbance
         except (KeyError, InputError):
             self._add(self.models_dropped, 'unusable')
+            return [], []
+        if not self.forecast_invalid and model.health is not None and not model.health.valid:
+            self.forecast_ks[model.k] = None   # handled: a second copy is a duplicate
+            self._add(self.models_dropped, 'invalid')
             return [], []
         # Eqs. 19-20 with u held at u(k) over the horizon.
         forecast = predict(model, x0, self.horizon, u0=u0, output_offset=offset)

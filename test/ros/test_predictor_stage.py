@@ -135,3 +135,44 @@ def test_a_new_stream_restarts_the_observer_and_bad_settings_are_refused(run):
                 {'process_floor': -1.0}, {'process_floor': float('nan')}):
         with pytest.raises(InputError):
             PredictorStage(horizon=HORIZON, **bad)
+
+
+def test_invalid_models_can_be_left_out_with_the_same_forecasts_for_the_rest():
+    # Product mode's first models are invalid (warm-up); later ones are valid.
+    rows = engine_like_rows(400, seed=7)
+    ident = MLOSELM(IdentifierConfig())
+    models = {}
+    for k, row in enumerate(rows):
+        result = ident.step(k, row[:2], row[2:3], row[3:], t_s=0.02 * k)
+        if result.model is not None:
+            models[k] = result.model
+    valid = {k for k, m in models.items() if m.health.valid}
+    assert 0 < len(valid) < len(models)
+    samples = [DecodedSample(k=k, stamp_ns=k * 20_000_000, values=dict(zip(ROW_NAMES, row)))
+               for k, row in enumerate(rows)]
+    out = {}
+    for forecast_invalid in (True, False):
+        stage = PredictorStage(horizon=HORIZON, forecast_invalid=forecast_invalid)
+        records, errors = {}, {}
+        for sample in samples:
+            for outputs in (stage.add_sample(sample),
+                            stage.add_model(models[sample.k]) if sample.k in models else ([], [])):
+                records.update({r.k: r.forecast.y for r in outputs[0]})
+                errors.update({e.k: e.error_pct for e in outputs[1]})
+        # a second copy of a left-out model is a duplicate, not a second drop
+        stage.add_model(models[min(models)])
+        out[forecast_invalid] = stage, records, errors
+    every, trusted = out[True], out[False]
+    assert set(every[1]) == set(models) and set(trusted[1]) == valid
+    assert set(trusted[2]) == {k for k in valid if k + HORIZON < len(rows)}
+    for k in valid:   # the filter saw every model either way: identical forecasts
+        np.testing.assert_array_equal(trusted[1][k], every[1][k])
+    for k, error in trusted[2].items():
+        np.testing.assert_array_equal(error, every[2][k])
+    stage = trusted[0]
+    assert stage.models_dropped == {'invalid': len(models) - len(valid), 'duplicate': 1}
+    counts = stage.accounting()
+    assert counts['models_received'] == (counts['forecasts'] + counts['models_dropped']
+                                         + counts['models_waiting'])
+    with pytest.raises(InputError, match='forecast_invalid'):
+        PredictorStage(forecast_invalid='no')

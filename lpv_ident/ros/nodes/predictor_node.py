@@ -51,6 +51,9 @@ SPECS = (
     Spec('observer_disturbance_samples', DISTURBANCE_SAMPLES, 'Filtered start: samples over '
          'which the output residuals are averaged to estimate how fast the output disturbance '
          'added to the forecasts moves.', low=1, high=10**6),
+    Spec('forecast_invalid_models', True, 'Forecast from models whose health says not valid '
+         '(product mode); false drops them, counted as loss.models_dropped.invalid, so that '
+         'forecast and forecast_error come from trusted models only.'),
     sample_durability_spec(),
     diagnostics_period_spec(),
     *guard_specs(),
