@@ -19,9 +19,9 @@ from sample_rows import engine_like_rows, ROW_NAMES
 HORIZON = 5
 
 
-@pytest.fixture(scope='module')
-def run():
-    rows = engine_like_rows(120, seed=4)
+def identified(n_rows: int, seed: int):
+    """Rows, product-mode models per k and the decoded samples of an engine-like run."""
+    rows = engine_like_rows(n_rows, seed=seed)
     ident = MLOSELM(IdentifierConfig())
     models = {}
     for k, row in enumerate(rows):
@@ -31,6 +31,11 @@ def run():
     samples = [DecodedSample(k=k, stamp_ns=k * 20_000_000, values=dict(zip(ROW_NAMES, row)))
                for k, row in enumerate(rows)]
     return rows, models, samples
+
+
+@pytest.fixture(scope='module')
+def run():
+    return identified(120, seed=4)
 
 
 def test_warm_up_leaves_the_stage_empty():
@@ -139,17 +144,9 @@ def test_a_new_stream_restarts_the_observer_and_bad_settings_are_refused(run):
 
 def test_invalid_models_can_be_left_out_with_the_same_forecasts_for_the_rest():
     # Product mode's first models are invalid (warm-up); later ones are valid.
-    rows = engine_like_rows(400, seed=7)
-    ident = MLOSELM(IdentifierConfig())
-    models = {}
-    for k, row in enumerate(rows):
-        result = ident.step(k, row[:2], row[2:3], row[3:], t_s=0.02 * k)
-        if result.model is not None:
-            models[k] = result.model
+    rows, models, samples = identified(400, seed=7)
     valid = {k for k, m in models.items() if m.health.valid}
     assert 0 < len(valid) < len(models)
-    samples = [DecodedSample(k=k, stamp_ns=k * 20_000_000, values=dict(zip(ROW_NAMES, row)))
-               for k, row in enumerate(rows)]
     out = {}
     for forecast_invalid in (True, False):
         stage = PredictorStage(horizon=HORIZON, forecast_invalid=forecast_invalid)
