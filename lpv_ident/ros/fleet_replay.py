@@ -4,15 +4,18 @@ Replay a directory of bags (one per engine, say) in parallel, one bag per worker
 ``replay_bag DIR`` finds the rosbag2 bags in ``DIR`` (its subdirectories with a
 ``metadata.yaml``), replays each with :func:`lpv_ident.ros.replay.replay` in a pool of
 ``--jobs`` processes and prints one combined report: per bag the samples, models, forecasts,
-replay speed, forecast errors and the model comparison with the bag, then the totals. A bag that
+replay speed, forecast errors and the comparison with the bag (its models, and its forecast
+errors when it recorded them), then the totals. A bag that
 cannot be read is reported and does not stop the others. ``replay_bag BAG`` (one bag) is the
 one-bag replay of :mod:`lpv_ident.ros.replay`.
 
 Each bag starts from the identifier parameters (``--params-file``) or, with ``--state-dir``,
 from ``<state-dir>/<bag name>.npz`` when that file exists (the fleet identifier's state files
-are named after the engines). Exit status: 0, 1 when a replayed model differs from the bag's
-(a recorded model that does not decode, or that the replay did not give, counts as a
-difference: ``+n?`` in the table), 2 when a bag could not be replayed.
+are named after the engines). Exit status: 0, 1 when a replayed model or forecast error
+differs from the bag's (a recorded model that does not decode, or that the replay did not
+give, and a recorded forecast error that does not decode count as differences: ``+n?`` in the
+table; forecast errors only the bag has are not, as a recording may stop mid-run, the rule of
+the one-bag replay), 2 when a bag could not be replayed.
 """
 
 import argparse
@@ -45,6 +48,10 @@ class BagReport:
     different: int = 0
     unmatched: int = 0        # recorded models not decodable or not replayed
     recorded: bool = False
+    errors_compared: int = 0  # recorded forecast errors the replay also gave
+    errors_different: int = 0
+    errors_undecodable: int = 0
+    errors_recorded: bool = False
     errors_pct: Dict[str, Tuple[float, float]] = field(default_factory=dict)
     problem: str = ''
 
@@ -67,7 +74,7 @@ def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str]
                predictor_params_file: Optional[str] = None,
                start_state: Optional[str] = None) -> BagReport:
     """
-    Replay one bag (in whichever process calls it) and compare with its recorded models.
+    Replay one bag (in whichever process calls it) and compare with its models and errors.
 
     ``node_params_file`` holds the identifier node's sequence guard bounds, and the predictor
     stage is built from ``predictor_params_file`` with ``horizon`` and ``start_state``
@@ -88,8 +95,10 @@ def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str]
                                             horizon, start_state)
         has_models = any(kind == one_bag.MULTI_ARRAY and topic.rsplit('/', 1)[-1] == 'model'
                          for topic, kind in bag.bag_topics(path).items())
-        result = one_bag.replay(path, stage, predictor.horizon, keep_models=has_models,
-                                predictor=predictor)
+        recorded_errors = one_bag.recorded_forecast_errors(path)   # empty without the topic
+        has_errors = bool(recorded_errors) or recorded_errors.undecodable > 0
+        result = one_bag.replay(path, stage, predictor.horizon,
+                                keep_models=has_models or has_errors, predictor=predictor)
         report.samples, report.rejected = result.n_samples, result.n_rejected
         report.models = stage.n_models
         report.forecasts, report.scored = result.n_forecasts, result.n_errors
@@ -106,6 +115,15 @@ def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str]
             report.recorded = True
             report.compared, report.different = cmp['compared'], len(cmp['different'])
             report.unmatched = cmp['undecodable'] + len(cmp['only_recorded'])
+        if has_errors:
+            if restored_k is not None:
+                for k in [k for k in recorded_errors if k <= restored_k]:
+                    del recorded_errors[k]
+            cmp = one_bag.compare_models(result.forecast_errors, recorded_errors)
+            report.errors_recorded = True
+            report.errors_compared = cmp['compared']
+            report.errors_different = len(cmp['different'])
+            report.errors_undecodable = cmp['undecodable']
     except Exception as exc:  # noqa: B902 a broken bag is reported, the other bags go on
         report.problem = f'{type(exc).__name__}: {exc}'
     report.wall_s = time.perf_counter() - start
@@ -129,7 +147,8 @@ def replay_all(bags: Sequence[Path], jobs: int, params_file: Optional[str] = Non
 def report_table(reports: Sequence[BagReport], wall_s: float, jobs: int) -> str:
     """Return the combined report: one row per bag, then the totals."""
     lines = [f'{"bag":>16s} {"samples":>8s} {"rejected":>8s} {"models":>7s} '
-             f'{"forecasts":>9s} {"samples/s":>10s} {"identical":>13s}  k+p mean |e| % (max)']
+             f'{"forecasts":>9s} {"samples/s":>10s} {"identical":>13s} {"errors same":>12s}  '
+             'k+p mean |e| % (max)']
     for r in reports:
         if r.problem:
             lines.append(f'{r.name:>16s}  FAILED: {r.problem}')
@@ -137,9 +156,14 @@ def report_table(reports: Sequence[BagReport], wall_s: float, jobs: int) -> str:
         same = f'{r.compared - r.different}/{r.compared}' if r.recorded else 'no models'
         if r.unmatched:
             same += f' +{r.unmatched}?'
+        same_errors = (f'{r.errors_compared - r.errors_different}/{r.errors_compared}'
+                       if r.errors_recorded else 'no errors')
+        if r.errors_undecodable:
+            same_errors += f' +{r.errors_undecodable}?'
         errors = ' '.join(f'{n} {m:.3f} ({x:.3f})' for n, (m, x) in r.errors_pct.items())
         lines.append(f'{r.name:>16s} {r.samples:8d} {r.rejected:8d} {r.models:7d} '
-                     f'{r.forecasts:9d} {r.rate:10,.0f} {same:>13s}  {errors}')
+                     f'{r.forecasts:9d} {r.rate:10,.0f} {same:>13s} {same_errors:>12s}  '
+                     f'{errors}')
     good = [r for r in reports if not r.problem]
     samples = sum(r.samples for r in good)
     busy = sum(r.replay_s for r in good)
@@ -148,7 +172,9 @@ def report_table(reports: Sequence[BagReport], wall_s: float, jobs: int) -> str:
                  f'in total, {samples / busy if busy else 0.0:,.0f} samples/s per worker in '
                  f'the replay loop; models identical to the bags: '
                  f'{sum(r.compared - r.different for r in good)}/'
-                 f'{sum(r.compared for r in good)}')
+                 f'{sum(r.compared for r in good)}, forecast errors: '
+                 f'{sum(r.errors_compared - r.errors_different for r in good)}/'
+                 f'{sum(r.errors_compared for r in good)}')
     return '\n'.join(lines)
 
 
@@ -206,7 +232,8 @@ def main(argv=None) -> int:
                                                                         len(bags)))))
     if any(r.problem for r in reports):
         return 2
-    return 1 if any(r.different or r.unmatched for r in reports) else 0
+    return 1 if any(r.different or r.unmatched or r.errors_different or r.errors_undecodable
+                    or (r.errors_recorded and not r.errors_compared) for r in reports) else 0
 
 
 if __name__ == '__main__':

@@ -6,31 +6,59 @@ from lpv_ident.ros import bag, fleet_replay, replay
 from lpv_ident.ros.cdr import MultiArrayWriter
 from lpv_ident.ros.model_codec import encode_model
 from lpv_ident.ros.sample_serialized import SerializedSampleDecoder, SerializedSampleEncoder
-from lpv_ident.ros.stages import IdentifierStage
+from lpv_ident.ros.sample_codec import SAMPLE_INDEX
+from lpv_ident.ros.stages import IdentifierStage, PredictorStage
+import numpy as np
 import pytest
 from sample_rows import engine_like_rows, ROW_NAMES
 
 
-def write_bag(path, seed, with_models=True, tamper=None):
-    """Write a bag of one engine's samples and (as a recorder stores them) its models."""
+def error_message(error, tamper=False):
+    """The predictor node's forecast_error message of ``error``, as rosbags bytes."""
+    header = bag.message_class('std_msgs/msg/Header')
+    stamp = bag.message_class('builtin_interfaces/msg/Time')(sec=error.stamp_ns // 10**9,
+                                                             nanosec=error.stamp_ns % 10**9)
+    values = np.array([error.k, error.horizon, *error.error_pct], dtype=float)
+    if tamper:
+        values[2] += 1e-12
+    msg = bag.message_class(replay.JOINT_STATE)(
+        header=header(stamp=stamp, frame_id=''), name=[SAMPLE_INDEX, 'horizon', *error.names],
+        position=values, velocity=np.zeros(0), effort=np.zeros(0))
+    return bag.serialize(msg, replay.JOINT_STATE)
+
+
+def write_bag(path, seed, with_models=True, tamper=None, with_errors=False, tamper_error=None):
+    """
+    Write a bag of one engine's samples and (as a recorder stores them) its models.
+
+    ``with_errors`` records the forecast errors too, as the default predictor gives them.
+    """
     encoder = SerializedSampleEncoder(ROW_NAMES, stream_id=seed)
     decoder = SerializedSampleDecoder()
     stage = IdentifierStage(MLOSELM(IdentifierConfig()))
+    predictor = PredictorStage(guard=stage.guard.settings)
     writer = None
     with bag.BagWriter(path) as out:
         out.add_topic(f'/{path.name}/sample', replay.JOINT_STATE)
         if with_models:
             out.add_topic(f'/{path.name}/model', replay.MULTI_ARRAY)
+        if with_errors:
+            out.add_topic(f'/{path.name}/forecast_error', replay.JOINT_STATE)
         for k, row in enumerate(engine_like_rows(150, seed=seed)):
             raw = encoder.encode(k, k * 20_000_000, row)
             out.write(f'/{path.name}/sample', k, raw)
-            model = stage.process_serialized(raw, decoder).model
+            result = stage.process_serialized(raw, decoder)
+            model = result.model
+            errors = predictor.add_sample(result.sample)[1] + predictor.add_model(model)[1]
             if with_models:
                 layout, data = encode_model(model)
                 if k == tamper:
                     data[5] += 1e-12
                 writer = writer or MultiArrayWriter(layout)
                 out.write(f'/{path.name}/model', k, writer.serialize(data))
+            for error in errors if with_errors else ():
+                out.write(f'/{path.name}/forecast_error', k,
+                          error_message(error, tamper=error.k == tamper_error))
 
 
 @pytest.fixture
@@ -125,3 +153,24 @@ def test_the_directory_replay_builds_its_predictors_from_the_predictor_params(ba
     assert fleet_replay.main([str(bags), '--predictor-params-file', str(tmp_path / 'no.yaml')]
                              ) == 2
     assert 'predictor params file' in capsys.readouterr().err
+
+
+def test_recorded_forecast_errors_are_compared_too(tmp_path, capsys):
+    root = tmp_path / 'bags'
+    root.mkdir()
+    write_bag(root / 'engine05', seed=5, with_errors=True)
+    write_bag(root / 'engine06', seed=6, with_models=False, with_errors=True, tamper_error=60)
+    assert fleet_replay.main([str(root), '--jobs', '2', '--params-file', '']) == 1
+    out = capsys.readouterr().out
+    rows = rows_of(out)
+    assert rows['engine05'][6:8] == ['150/150', '145/145']
+    assert rows['engine06'][6:9] == ['no', 'models', '144/145']
+    assert 'models identical to the bags: 150/150, forecast errors: 289/290' in out
+    reports = fleet_replay.replay_all(fleet_replay.find_bags(root), jobs=1,
+                                      start_state='measured')
+    # forecasts from another start state: every recorded error but the first differs (the
+    # filter starts at the measured state)
+    assert [(r.errors_compared, r.errors_different) for r in reports] == [(145, 144)] * 2
+    remove_bags(root, 'engine06')
+    assert fleet_replay.main([str(root), '--params-file', '']) == 0
+    assert fleet_replay.main([str(root), '--params-file', '', '--start-state', 'measured']) == 1
