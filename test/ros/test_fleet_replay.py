@@ -5,8 +5,8 @@ from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.ros import bag, fleet_replay, replay
 from lpv_ident.ros.cdr import MultiArrayWriter
 from lpv_ident.ros.model_codec import encode_model
-from lpv_ident.ros.sample_serialized import SerializedSampleDecoder, SerializedSampleEncoder
 from lpv_ident.ros.sample_codec import SAMPLE_INDEX
+from lpv_ident.ros.sample_serialized import SerializedSampleDecoder, SerializedSampleEncoder
 from lpv_ident.ros.stages import IdentifierStage, PredictorStage
 import numpy as np
 import pytest
@@ -14,7 +14,7 @@ from sample_rows import engine_like_rows, ROW_NAMES
 
 
 def error_message(error, tamper=False):
-    """The predictor node's forecast_error message of ``error``, as rosbags bytes."""
+    """Return the predictor node's forecast_error message of ``error`` as CDR bytes."""
     header = bag.message_class('std_msgs/msg/Header')
     stamp = bag.message_class('builtin_interfaces/msg/Time')(sec=error.stamp_ns // 10**9,
                                                              nanosec=error.stamp_ns % 10**9)
