@@ -20,8 +20,8 @@ from dataclasses import fields, replace
 from typing import List, Optional, Sequence, Tuple
 
 from lpv_ident.ros.fleet import check_engines, FORECAST_WINDOW, parameter_key
-from lpv_ident.ros.parameters import (NodeParameters, overrides_of, ParameterError, Spec,
-                                      start_state_spec)
+from lpv_ident.ros.parameters import (forecast_invalid_spec, NodeParameters, overrides_of,
+                                      ParameterError, Spec, start_state_spec)
 from lpv_ident.utils.validation import InputError
 
 
@@ -114,6 +114,7 @@ def predictor_specs(node, with_sample_period: bool = True) -> Tuple[Spec, ...]:
              'forecast targets.', low=2, high=10**7, constraint='> horizon',
              check=_window_problem(horizon)),
         start_state_spec(),
+        forecast_invalid_spec(),
     ]
     if with_sample_period:
         specs.append(Spec('sample_period_s', 0.02, 'Sample period of the data, s: a forecast '

@@ -287,10 +287,10 @@ class EnginePredictor:
 
     def __init__(self, namespace: str, horizon: int = 5, window: int = 2000,
                  sample_period_s: float = 0.02, guard: Optional[GuardSettings] = None,
-                 start_state: str = 'filtered'):
+                 start_state: str = 'filtered', forecast_invalid: bool = True):
         self.namespace = namespace
         self.stage = PredictorStage(horizon=horizon, window=window, guard=guard,
-                                    start_state=start_state)
+                                    start_state=start_state, forecast_invalid=forecast_invalid)
         self.sample_period_s = float(sample_period_s)
         self.sample_decoder = SerializedSampleDecoder()
         self.model_decoder = SerializedModelDecoder()

@@ -338,6 +338,14 @@ def start_state_spec() -> Spec:
                 'measured x(k), as paper Eq. 20).', choices=START_STATES)
 
 
+def forecast_invalid_spec() -> Spec:
+    """Return the predictors' ``forecast_invalid_models`` parameter (PredictorStage)."""
+    return Spec('forecast_invalid_models', True, 'Forecast from models whose health says not '
+                'valid (product mode); false drops them, counted as '
+                'loss.models_dropped.invalid, so that forecast and forecast_error come from '
+                'trusted models only.')
+
+
 def sample_durability_spec() -> Spec:
     """Return the ``sample_durability`` parameter of the sample subscribers."""
     return Spec('sample_durability', 'volatile',

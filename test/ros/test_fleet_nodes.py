@@ -175,6 +175,52 @@ def test_one_engine_s_restart_bad_samples_and_state_file_leave_the_others_alone(
         'engine01': (149, 1), 'engine02': (59, 3), 'engine03': (99, 4)}
 
 
+
+def test_the_fleet_predictor_can_leave_models_not_valid_out():
+    # forecast_invalid_models:=false: per engine, forecasts of valid models only, the rest
+    # counted (product mode's first ~100 models are warming up)
+    domain = private_domain_id()
+    engines = ENGINES[:2]
+    probe = Probe(domain)
+    publishers = {e: probe.node.create_publisher(JointState, f'{e}/sample', SAMPLE_PUB_QOS)
+                  for e in engines}
+    models = {e: probe.collect(Float64MultiArray, f'{e}/model', MODEL_SUB_QOS) for e in engines}
+    forecasts = {e: probe.collect(JointTrajectory, f'{e}/forecast', STREAM_QOS)
+                 for e in engines}
+    diagnostics = {e: probe.collect(DiagnosticArray, f'{e}/diagnostics', 10) for e in engines}
+    listed = 'engines:=[' + ','.join(engines) + ']'
+    identifier = NodeProcess('fleet_identifier_node', domain, [
+        '--params-file', str(REPO / 'config' / 'identifier.yaml'), '-p', listed])
+    predictor = NodeProcess('fleet_predictor_node', domain, [
+        '-p', listed, '-p', 'diagnostics_period_s:=0.2', '-p', 'forecast_invalid_models:=false'])
+    try:
+        for engine in engines:
+            probe.wait_subscribers(publishers[engine], 2)
+            probe.wait_matched(f'{engine}/forecast')
+        for k, rows in enumerate(zip(*(engine_like_rows(250, seed=s) for s in (31, 32)))):
+            for engine, row in zip(engines, rows):
+                publishers[engine].publish(sample_message(k, row, stream_id=7))
+            probe.executor.spin_once(timeout_sec=0.001)
+        for engine in engines:
+            probe.spin_until(lambda: len(models[engine]) == 250, what=f'{engine} models')
+            valid = [m.k for m in map(model_codec.decode_model, models[engine])
+                     if m.health.valid]
+            assert 0 < len(valid) < 250
+            probe.spin_until(lambda: diagnostics_of(diagnostics[engine], 'predictor').get(
+                'loss.models_received') == '250', what=f'{engine} predictor diagnostics')
+            diag = diagnostics_of(diagnostics[engine], 'predictor')
+            assert diag['loss.models_dropped.invalid'] == str(250 - len(valid))
+            assert diag['loss.forecasts'] == str(len(valid))
+            probe.spin_until(lambda: len(forecasts[engine]) == len(valid),
+                             what=f'{engine} forecasts')
+            stamps = [t.header.stamp.sec * 10**9 + t.header.stamp.nanosec
+                      for t in forecasts[engine]]
+            assert sorted(ns // 20_000_000 for ns in stamps) == valid
+    finally:
+        identifier.close()
+        predictor.close()
+        probe.close()
+
 def test_the_fleet_simulator_sends_each_engine_its_own_flight(tmp_path):
     domain = private_domain_id()
     probe = Probe(domain)

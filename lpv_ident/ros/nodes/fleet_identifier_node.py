@@ -121,7 +121,8 @@ class FleetIdentifierNode(Node):
             if forecast:
                 engine_predictor = EnginePredictor(namespace, values['horizon'],
                                                    values['window'], config.sample_period_s,
-                                                   guard, values['start_state'])
+                                                   guard, values['start_state'],
+                                                   values['forecast_invalid_models'])
                 engine_predictor.stage.warm_up()
                 predictor = (engine_predictor, self.create_publisher(
                     JointTrajectory, f'{namespace}/forecast', STREAM_QOS), self.create_publisher(

@@ -48,7 +48,8 @@ class FleetPredictorNode(Node):
         self.engines = []
         for namespace in engines:
             engine = EnginePredictor(namespace, horizon, values['window'],
-                                     values['sample_period_s'], guard, values['start_state'])
+                                     values['sample_period_s'], guard, values['start_state'],
+                                     values['forecast_invalid_models'])
             engine.stage.warm_up()
             outputs = (self.create_publisher(JointTrajectory, f'{namespace}/forecast',
                                              STREAM_QOS),

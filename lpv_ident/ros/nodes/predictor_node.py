@@ -21,9 +21,10 @@ from lpv_ident.ros.messages import diagnostic_array, float_array, set_stamp, sta
 from lpv_ident.ros.model_codec import SerializedModelDecoder
 from lpv_ident.ros.node_main import run
 from lpv_ident.ros.node_status import PredictorStatus
-from lpv_ident.ros.parameters import (diagnostics_period_spec, guard_settings, guard_specs,
-                                      NodeParameters, ParameterError, sample_durability_spec,
-                                      Spec, start_state_spec)
+from lpv_ident.ros.parameters import (diagnostics_period_spec, forecast_invalid_spec,
+                                      guard_settings, guard_specs, NodeParameters,
+                                      ParameterError, sample_durability_spec, Spec,
+                                      start_state_spec)
 from lpv_ident.ros.qos import MODEL_SUB_QOS, sample_sub_qos, STREAM_QOS
 from lpv_ident.ros.sample_codec import decode_sample, SAMPLE_INDEX, SampleError
 from lpv_ident.ros.stages import PredictorStage, stage_arguments
@@ -51,9 +52,7 @@ SPECS = (
     Spec('observer_disturbance_samples', DISTURBANCE_SAMPLES, 'Filtered start: samples over '
          'which the output residuals are averaged to estimate how fast the output disturbance '
          'added to the forecasts moves.', low=1, high=10**6),
-    Spec('forecast_invalid_models', True, 'Forecast from models whose health says not valid '
-         '(product mode); false drops them, counted as loss.models_dropped.invalid, so that '
-         'forecast and forecast_error come from trusted models only.'),
+    forecast_invalid_spec(),
     sample_durability_spec(),
     diagnostics_period_spec(),
     *guard_specs(),
