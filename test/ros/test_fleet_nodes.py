@@ -175,7 +175,6 @@ def test_one_engine_s_restart_bad_samples_and_state_file_leave_the_others_alone(
         'engine01': (149, 1), 'engine02': (59, 3), 'engine03': (99, 4)}
 
 
-
 def test_the_fleet_predictor_can_leave_models_not_valid_out():
     # forecast_invalid_models:=false: per engine, forecasts of valid models only, the rest
     # counted (product mode's first ~100 models are warming up)
@@ -220,6 +219,7 @@ def test_the_fleet_predictor_can_leave_models_not_valid_out():
         identifier.close()
         predictor.close()
         probe.close()
+
 
 def test_the_fleet_simulator_sends_each_engine_its_own_flight(tmp_path):
     domain = private_domain_id()
