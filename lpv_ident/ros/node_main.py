@@ -3,9 +3,11 @@ The process around one node (:func:`run`): start-up, executor, and a shutdown th
 
 Exit statuses of a node process (docs/ros_interface.md): 0 after a stop signal (SIGINT,
 SIGTERM) at any moment or after the node asked to end (``exit_requested``); 2 when it cannot
-start (invalid parameter, unknown parameter, unreadable parameters file, unknown executor).
+start (invalid parameter, unknown parameter, unreadable parameters file, unknown executor); 1
+when its end took longer than :data:`SHUTDOWN_DEADLINE_S` (every thread's traceback printed).
 """
 
+import faulthandler
 import gc
 import os
 import sys
@@ -27,6 +29,12 @@ EXECUTORS = ('events', 'single')
 SPIN_TIMEOUT_S = 0.1
 #: Exit status of a node that cannot start.
 EXIT_START_FAILED = 2
+#: Longest the end of a node process may take, s: teardown (state save, bag close, DDS) and
+#: interpreter finalization. Past it the process prints every thread's traceback and exits
+#: with status 1 (faulthandler's watchdog, a C thread that works while Python finalizes), so
+#: that a hang shows where it is instead of waiting for ``ros2 launch``'s SIGKILL (10 s after
+#: its SIGINT: stop signals are ignored once the process is ending).
+SHUTDOWN_DEADLINE_S = 8.0
 
 
 class StartError(Exception):
@@ -116,7 +124,8 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> int:
        node, freeze the start-up objects out of the garbage collector, spin in ``spin_once``
        steps until a stop signal arrived or the node set ``exit_requested``.
     3. Always: remove the node from the executor, destroy it (it saves its state), shut the
-       executor and rclpy down, in that order, while the context is still valid.
+       executor and rclpy down, in that order, while the context is still valid, within
+       :data:`SHUTDOWN_DEADLINE_S` (finalization included).
     """
     STOP.install()
     argv = list(sys.argv if args is None else args)
@@ -157,6 +166,7 @@ def run(node_class, args: Optional[Sequence[str]] = None) -> int:
         _log(node_class, 'fatal', f'invalid parameter: {exc}')
         return EXIT_START_FAILED
     finally:
+        faulthandler.dump_traceback_later(SHUTDOWN_DEADLINE_S, exit=True)
         _teardown(executor, node)
         STOP.ignore_from_now()   # a late signal must not kill the finalizing interpreter
 
