@@ -233,14 +233,32 @@ def update_iv(p_mat, phi, zeta, lam, trace_max):
     Recursive instrumental variables (Ljung 1999 Sec. 11.2) with exponential forgetting.
 
     K = P zeta/(lam + phi^T P zeta), P(k) = (P - K phi^T P)/lam, capped at ``trace_max``.
+    In place, by loops (no BLAS call or temporary matrix: the matrices are a dozen rows).
     """
-    p_zeta = p_mat @ zeta
-    gain = p_zeta / (lam + phi @ p_zeta)
-    new = (p_mat - np.outer(gain, phi @ p_mat)) / lam
-    trace = np.trace(new)
+    n = phi.size
+    p_zeta = _times(p_mat, zeta)
+    denominator = lam
+    for a in range(n):
+        denominator += phi[a] * p_zeta[a]
+    gain = np.empty(n)
+    for a in range(n):
+        gain[a] = p_zeta[a] / denominator
+    phi_p = np.empty(n)   # phi^T P
+    for c in range(n):
+        total = 0.0
+        for a in range(n):
+            total += phi[a] * p_mat[a, c]
+        phi_p[c] = total
+    trace = 0.0
+    for a in range(n):
+        for c in range(n):
+            p_mat[a, c] = (p_mat[a, c] - gain[a] * phi_p[c]) / lam
+        trace += p_mat[a, a]
     if trace > trace_max or not trace > 0.0:
-        new *= trace_max / max(abs(trace), 1e-300)
-    p_mat[:, :] = new
+        scale = trace_max / max(abs(trace), 1e-300)
+        for a in range(n):
+            for c in range(n):
+                p_mat[a, c] *= scale
     return gain
 
 
