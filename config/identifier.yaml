@@ -49,7 +49,8 @@
     prefilter_tau_s: 0.2
     prefilter_noise_pct: 0.05
     # 'ls' least squares, or 'iv' instrumental variables (instruments iv_delay samples older,
-    # exponential forgetting iv_forgetting): consistent under noise, slower to settle.
+    # exponential forgetting iv_forgetting): consistent under noise, slower to settle, and
+    # diverges in the first seconds of a flight with 1 % noise (docs/evaluation.md).
     estimator: ls
     iv_delay: 10
     iv_forgetting: 0.9995
