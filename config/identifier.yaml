@@ -50,10 +50,12 @@
     prefilter_noise_pct: 0.05
     # 'ls' least squares, or 'iv' instrumental variables (instruments iv_delay samples older,
     # exponential forgetting iv_forgetting): consistent under noise, slower to settle, and
-    # diverges in the first seconds of a flight with 1 % noise (docs/evaluation.md).
+    # diverges in the first seconds of a flight with 1 % noise (docs/evaluation.md); 'auto':
+    # iv on noisy data after auto_iv_after least-squares samples, ls on noise-free data.
     estimator: ls
     iv_delay: 10
     iv_forgetting: 0.9995
+    auto_iv_after: 500        # estimator 'auto': least-squares samples before iv takes over
     # Published model: 'local' linearization about the operating point, or 'frozen' Eq. 9.
     linearization: local
     # Model health: running a-priori error (time constant health_tau_s) below health_error_pct

@@ -17,7 +17,7 @@ MODES = ('product', 'paper')
 BACKENDS = ('numba', 'numpy')
 PLACEMENTS = ('mirrored', 'random')
 FORGETTING_METHODS = ('directional', 'exponential', 'efra', 'none')
-ESTIMATORS = ('ls', 'iv')
+ESTIMATORS = ('ls', 'iv', 'auto')
 LINEARIZATIONS = ('local', 'frozen')
 #: Eq. 5 ranges (states, input, outputs: ng %, np %, Wf kg/s, P3 kPa, T44 K) of product mode,
 #: envelopes of a T700-class engine from hover to cruise, 0-4000 m: the default.
@@ -72,8 +72,10 @@ class IdentifierConfig:
     a random-walk model of the output weights, Ljung & Gunnarsson 1990; 0 = one covariance
     for both equations), a first-order
     prefilter of time constant ``prefilter_tau_s`` on every signal (0 = off), the estimator
-    ``estimator`` ('ls', or 'iv': instrumental variables with regressors delayed by
-    ``iv_delay`` samples as instruments, exponential forgetting ``iv_forgetting``), and the
+    ``estimator`` ('ls'; 'iv': instrumental variables with regressors delayed by
+    ``iv_delay`` samples as instruments, exponential forgetting ``iv_forgetting``; 'auto':
+    least squares for the first ``auto_iv_after`` trained samples and on data whose measured
+    noise is below ``prefilter_noise_pct``, instrumental variables otherwise), and the
     published model ``linearization`` ('local':
     the first-order expansion of the identified map about the present operating point;
     'frozen': Eq. 9 at alpha). Model health: a running a-priori error of time constant
@@ -117,6 +119,7 @@ class IdentifierConfig:
     estimator: str = 'ls'
     iv_delay: int = 10
     iv_forgetting: float = 0.9995
+    auto_iv_after: int = 500
     linearization: str = 'local'
     health_tau_s: float = 2.0
     health_error_pct: Tuple[float, ...] = (1.0,)
@@ -172,6 +175,7 @@ class IdentifierConfig:
                              f'{len(self.health_error_pct)}')
         for name, low, high in (('seed', 0, None), ('bias_nodes', 0, 64),
                                 ('iv_delay', 1, 1000), ('warmup_samples', 0, None),
+                                ('auto_iv_after', 0, None),
                                 ('stuck_samples', 0, None), ('gate_release_samples', 0, None)):
             value = _integer(name, getattr(self, name))
             if value < low or (high is not None and value > high):

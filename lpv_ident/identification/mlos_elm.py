@@ -29,7 +29,7 @@ from typing import Dict, Optional, Tuple, Union
 
 from lpv_ident.identification import mlos_elm_kernels as kernels
 from lpv_ident.identification import product_kernels as product
-from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.identification.config import ESTIMATORS, IdentifierConfig
 from lpv_ident.identification.lpv_model import LPVModel, ModelHealth
 from lpv_ident.utils.state_archive import read_state, StateError, write_state
 from lpv_ident.utils.validation import as_array, InputError
@@ -251,7 +251,7 @@ class MLOSELM:
             product.S_FORGET: config.forgetting, product.S_TRACE: config.p_trace_max,
             product.S_RESET: config.p_reset, product.S_EFRA_GAIN: config.efra_gain,
             product.S_EFRA_FLOOR: config.efra_floor, product.S_EFRA_DAMP: config.efra_damping,
-            product.S_POLE: pole, product.S_IV: float(config.estimator == 'iv'),
+            product.S_POLE: pole, product.S_IV: float(ESTIMATORS.index(config.estimator)),
             product.S_IV_DELAY: config.iv_delay,
             product.S_FROZEN: float(config.linearization == 'frozen'),
             product.S_HEALTH_DECAY: float(np.exp(-period / config.health_tau_s)),
@@ -265,6 +265,7 @@ class MLOSELM:
             product.S_PERIOD: period, product.S_TAU: config.prefilter_tau_s,
             product.S_NOISE_REF: config.prefilter_noise_pct,
             product.S_OUT_DRIFT: config.output_drift_variance,
+            product.S_IV_AFTER: config.auto_iv_after,
         }
         settings = np.zeros(product.S_HEALTH_PCT + len(config.health_error_pct))
         for index, value in values.items():
@@ -665,7 +666,7 @@ class MLOSELM:
         for name, target in ident.state_arrays().items():
             target[...] = arrays[name]
         ident._fitted = fitted
-        if fitted and config.product and config.estimator == 'iv':
+        if fitted and config.product and config.estimator != 'ls':
             # instrumental variables: P is not symmetric by construction (Ljung 1999, 11.2)
             for name, p_mat in (('P', ident.P), ('p_output', ident._p_output)):
                 if not np.all(np.diag(p_mat) > 0.0):

@@ -59,7 +59,7 @@ METHODS = ('directional', 'exponential', 'efra', 'none')
 (S_ALPHA, S_LIMIT, S_DELTA, S_METHOD, S_FORGET, S_TRACE, S_RESET, S_EFRA_GAIN, S_EFRA_FLOOR,
  S_EFRA_DAMP, S_POLE, S_IV, S_IV_DELAY, S_FROZEN, S_HEALTH_DECAY, S_WARMUP, S_GATE_SIGMA,
  S_GATE_FLOOR, S_STUCK, S_RELEASE, S_BIAS, S_PRIOR, S_RADIUS, S_IV_FORGET, S_STUCK_NOISE,
- S_PERIOD, S_TAU, S_NOISE_REF, S_OUT_DRIFT, S_HEALTH_PCT) = range(30)
+ S_PERIOD, S_TAU, S_NOISE_REF, S_OUT_DRIFT, S_IV_AFTER, S_HEALTH_PCT) = range(31)
 #: Health bits of the published model (0 = valid).
 HEALTH_WARMING_UP, HEALTH_ERROR_HIGH, HEALTH_COVARIANCE = 1, 2, 4
 HEALTH_UNSTABLE, HEALTH_SENSOR_FAULT, HEALTH_LOW_EXCITATION = 8, 16, 32
@@ -714,7 +714,16 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
     p_mat = weights[:, n_out:].copy()
     p_out = p_output.copy()
     depth = int(settings[S_IV_DELAY]) + 1
-    use_iv = settings[S_IV] > 0.5 and memory[o_cnt + C_HIST_COUNT] >= depth
+    # estimator (config.ESTIMATORS): 0 least squares, 1 instrumental variables, 2 'auto':
+    # instrumental variables on noisy data (the measured noise, out[7], at or above the
+    # prefilter's reference), where least squares is biased by the noise on the regressors
+    # (errors in variables), once S_IV_AFTER samples were trained by least squares (from the
+    # prior, instrumental variables diverged in the first seconds with 1 % noise)
+    estimator = settings[S_IV]
+    want_iv = 0.5 < estimator < 1.5 or (
+        estimator > 1.5 and out[7] >= settings[S_NOISE_REF]
+        and memory[o_cnt + C_TRAINED] >= settings[S_IV_AFTER])
+    use_iv = want_iv and memory[o_cnt + C_HIST_COUNT] >= depth
     zeta = phi
     if use_iv:
         # instrument: the regressor of the filtered sample iv_delay samples before k-1

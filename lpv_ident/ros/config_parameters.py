@@ -82,9 +82,13 @@ IDENTIFIER_FIELDS = {
                                     'its full time constant; below, the time constant '
                                     'shrinks with the noise (noise-free data: no filter); '
                                     '0 = fixed time constant.', low=0.0),
-    'estimator': FieldDoc("Product mode: 'ls' (recursive least squares) or 'iv' "
+    'estimator': FieldDoc("Product mode: 'ls' (recursive least squares), 'iv' "
                           '(instrumental variables, regressors iv_delay samples older as '
-                          'instruments).', choices=ESTIMATORS),
+                          "instruments) or 'auto' (iv on data whose measured noise is at or "
+                          'above prefilter_noise_pct, after auto_iv_after samples of ls; ls '
+                          'otherwise).', choices=ESTIMATORS),
+    'auto_iv_after': FieldDoc("estimator 'auto': trained samples of least squares before the "
+                              'instrumental variables take over.', low=0),
     'iv_delay': FieldDoc('Instrumental variables: delay of the instruments, samples.', low=1,
                          high=1000),
     'iv_forgetting': FieldDoc('Instrumental variables: exponential forgetting factor.',

@@ -492,3 +492,55 @@ def test_p_stays_spd_and_bounded_over_a_million_samples(method):
         assert health['output_asymmetry'] <= 1e-9 * health['output_max_eig'], (k, health)
     assert ident.n_updates > 900_000
     assert np.all(np.isfinite(ident.beta))
+
+
+# ------------------------------------------------------------------------------ estimator auto
+def _models(config, data):
+    """Every model (A, B, C, D stacked) and the trained-sample count, sample by sample."""
+    ident = MLOSELM(config)
+    out, trained = [], []
+    for k in range(data.n):
+        result = ident.step(k, data.x_meas[k], data.u_meas[k], data.y_meas[k],
+                            t_s=float(data.t_s[k]))
+        model = result.model
+        out.append(np.concatenate([m.ravel() for m in (model.A, model.B, model.C, model.D)]))
+        trained.append(ident.n_trained)
+    return np.array(out), np.array(trained)
+
+
+def test_auto_estimator_is_least_squares_without_noise_and_iv_after_its_warm_up_with_it():
+    from lpv_ident.evaluation.experiment import product_config as shipped
+    from lpv_ident.evaluation.tuning import tuning_flight
+    clean, _ = tuning_flight(1, False, 20.0)
+    base = shipped(clean)
+    ls_clean, _ = _models(base, clean)
+    auto_clean, _ = _models(base.replace(estimator='auto'), clean)
+    assert np.array_equal(ls_clean, auto_clean)          # noise-free: least squares
+    noisy, _ = tuning_flight(1, True, 20.0)
+    ls_noisy, trained = _models(base, noisy)
+    auto = base.replace(estimator='auto', auto_iv_after=300)
+    auto_noisy, _ = _models(auto, noisy)
+    switch = int(np.argmax(trained >= 300))
+    assert 0 < switch < noisy.n - 100
+    assert np.array_equal(ls_noisy[:switch + 1], auto_noisy[:switch + 1])
+    assert not np.array_equal(ls_noisy[switch + 2:], auto_noisy[switch + 2:])
+    iv_noisy, _ = _models(base.replace(estimator='iv'), noisy)
+    assert not np.array_equal(ls_noisy[:switch], iv_noisy[:switch])   # iv from the start
+
+
+def test_auto_estimator_stays_bounded_with_heavy_noise():
+    # 1 % noise (five times Table 1's): instrumental variables from the prior diverged in the
+    # first seconds; after the least-squares warm-up the forecasts stay near the noise bound
+    from lpv_ident.evaluation import experiment as ex
+    data = ex.simulate_figure3(2000.0, True, 1.0, 31, 30.0)
+    run_auto = ex.run_mlos_elm(data, ex.product_config(data).replace(estimator='auto'), 5,
+                               ex.PRODUCT, (), ex.product_observer())
+    errors = np.abs(run_auto.forecast - data.y_full_true) / data.y_full_true * 100.0
+    assert np.nanmax(errors) < 2.0
+
+
+def test_auto_estimator_settings_are_validated():
+    with pytest.raises(ValueError, match='auto_iv_after'):
+        product_config(estimator='auto', auto_iv_after=-1)
+    with pytest.raises(ValueError, match='estimator'):
+        product_config(estimator='tls')
