@@ -456,13 +456,14 @@ def noise_level_table(levels) -> str:
     """Markdown table of the noise-level sweep: one row per noise bound, methods side by side."""
     methods = list(levels[0].stats)
     head = ' | '.join(f'{m} average / maximum ng, np, P3, T44 (%)' for m in methods)
-    lines = [f'| noise bound | {head} | product invalid |',
+    invalid = list(levels[0].invalid_fraction)
+    lines = [f'| noise bound | {head} | invalid models: {" / ".join(invalid)} |',
              '|---|' + '---|' * len(methods) + '---|']
     for level in levels:
         cells = [' / '.join(f'{v:.3g}' for v in level.stats[m].average) + '<br>'
                  + ' / '.join(f'{v:.3g}' for v in level.stats[m].maximum) for m in methods]
-        lines.append(f'| {level.noise_pct:g} % | ' + ' | '.join(cells)
-                     + f' | {level.invalid_fraction:.3f} |')
+        lines.append(f'| {level.noise_pct:g} % | ' + ' | '.join(cells) + ' | '
+                     + ' / '.join(f'{level.invalid_fraction[m]:.3f}' for m in invalid) + ' |')
     altitude = levels[0].altitude_m
     lines.append(f'\nOne Figure 3 flight at {altitude:g} m, the same noise draws scaled to each '
                  'bound; product mode from the filtered start, RLS and paper mode from the '

@@ -9,9 +9,9 @@ Evaluation that cannot flatter: seeds, noise realizations, long runs, the two-st
 - :func:`two_state_dynamics`: the identified NG and NP modes and NG gain against the
   linearization of the two-state plant (no heat-sink lag), where the identifier's two-state
   structure can be exact.
-- :func:`noise_level_sweep`: product mode, RLS and paper mode on one Figure 3 flight with the
-  sensor-noise bound from 0.05 % to 1 % (Table 1 has 0.2 % only): how the errors scale with
-  noise a user's sensors may have.
+- :func:`noise_level_sweep`: product mode (shipped, and with ``estimator: auto``), RLS and
+  paper mode on one Figure 3 flight with the sensor-noise bound from 0.05 % to 1 % (Table 1
+  has 0.2 % only): how the errors scale with noise a user's sensors may have.
 
 Every figure is a-priori (forecasts of the model available at k) against the noise-free
 simulator, as in :mod:`lpv_ident.evaluation.experiment`.
@@ -148,16 +148,18 @@ NOISE_LEVELS_PCT = (0.05, 0.1, 0.2, 0.5, 1.0)
 NOISE_LEVEL_ALTITUDE_M = 2000.0
 #: Offset of the sweep's noise seed from the Table 1 case's (one draw, scaled per level).
 NOISE_LEVEL_SEED_OFFSET = 15485863
+#: Name of the sweep's product-mode run with ``estimator: auto``.
+PRODUCT_AUTO = f'{PRODUCT} (estimator auto)'
 
 
 @dataclass(frozen=True)
 class NoiseLevelResult:
-    """One noise level: k+p statistics per method and product mode's invalid fraction."""
+    """One noise level: k+p statistics per method, invalid-model fraction per product run."""
 
     noise_pct: float
     altitude_m: float
     stats: Dict[str, ErrorStats]
-    invalid_fraction: float
+    invalid_fraction: Dict[str, float]
 
 
 def _noise_level_job(job) -> NoiseLevelResult:
@@ -166,12 +168,15 @@ def _noise_level_job(job) -> NoiseLevelResult:
     data = simulate_figure3(altitude_m, True, noise_pct, seed, settings.duration_s)
     horizon = int(settings.horizon)
     paper_config = identifier_config(data, settings)
-    runs = (run_mlos_elm(data, product_config(data), horizon, PRODUCT, (), product_observer()),
+    config = product_config(data)
+    runs = (run_mlos_elm(data, config, horizon, PRODUCT, (), product_observer()),
+            run_mlos_elm(data, config.replace(estimator='auto'), horizon, PRODUCT_AUTO, (),
+                         product_observer()),
             run_rls(data, RLSConfig(forgetting=settings.rls_forgetting), horizon, paper_config),
             run_mlos_elm(data, paper_config, horizon, PAPER))
     return NoiseLevelResult(float(noise_pct), float(altitude_m),
                             {run.name: _statistics(data, run) for run in runs},
-                            runs[0].info['invalid_fraction'])
+                            {run.name: run.info['invalid_fraction'] for run in runs[:2]})
 
 
 def noise_level_sweep(settings: EvaluationSettings, levels_pct: Sequence[float] = NOISE_LEVELS_PCT,
@@ -181,8 +186,8 @@ def noise_level_sweep(settings: EvaluationSettings, levels_pct: Sequence[float] 
     Fly the Figure 3 flight at ``altitude_m`` once per noise bound in ``levels_pct`` (%).
 
     Every level uses the same noise seed, so the draws are the same and only their bound
-    changes. Product mode forecasts from the filtered start, RLS and paper mode from the
-    measured state (as in Table 1).
+    changes. Product mode (both estimators) forecasts from the filtered start, RLS and paper
+    mode from the measured state (as in Table 1).
     """
     levels = as_array('levels_pct', levels_pct, (None,))
     if levels.size == 0 or not np.all((levels > 0.0) & (levels <= 10.0)):
