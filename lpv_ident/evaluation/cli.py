@@ -78,8 +78,11 @@ def main(argv: Optional[List[str]] = None) -> int:
                                       product=not args.no_product, warmup_s=args.warmup_s)
         if args.seeds < 0 or args.long_run_flights < 0:
             raise InputError('--seeds and --long-run-flights must be >= 0')
-        if not all(0.0 < level <= 10.0 for level in args.noise_levels):
-            raise InputError(f'--noise-levels must be in (0, 10] %, got {args.noise_levels}')
+        try:   # checked now, not after the minutes of the evaluation; none = no sweep
+            if args.noise_levels:
+                robustness.noise_levels(args.noise_levels)
+        except InputError as exc:
+            raise InputError(f'--noise-levels: {exc}') from None
     except InputError as exc:
         print(f'evaluate: {exc}', file=sys.stderr)
         return 2

@@ -179,6 +179,14 @@ def _noise_level_job(job) -> NoiseLevelResult:
                             {run.name: run.info['invalid_fraction'] for run in runs[:2]})
 
 
+def noise_levels(levels_pct: Sequence[float]) -> np.ndarray:
+    """Return ``levels_pct`` as an array, or raise InputError unless each is in (0, 10] %."""
+    levels = as_array('levels_pct', levels_pct, (None,))
+    if levels.size == 0 or not np.all((levels > 0.0) & (levels <= 10.0)):
+        raise InputError(f'noise levels must be in (0, 10] %, got {levels.tolist()}')
+    return levels
+
+
 def noise_level_sweep(settings: EvaluationSettings, levels_pct: Sequence[float] = NOISE_LEVELS_PCT,
                       altitude_m: float = NOISE_LEVEL_ALTITUDE_M,
                       workers: int = 2) -> List[NoiseLevelResult]:
@@ -189,9 +197,7 @@ def noise_level_sweep(settings: EvaluationSettings, levels_pct: Sequence[float] 
     changes. Product mode (both estimators) forecasts from the filtered start, RLS and paper
     mode from the measured state (as in Table 1).
     """
-    levels = as_array('levels_pct', levels_pct, (None,))
-    if levels.size == 0 or not np.all((levels > 0.0) & (levels <= 10.0)):
-        raise InputError(f'noise levels must be in (0, 10] %, got {levels.tolist()}')
+    levels = noise_levels(levels_pct)
     altitude_m = as_scalar('altitude_m', altitude_m, -500.0, 6000.0)
     jobs = [(float(level), altitude_m, settings) for level in levels]
     return _map(_noise_level_job, jobs, workers)

@@ -108,17 +108,13 @@ def replay_bag(path, params_file: Optional[str] = None, state_dir: Optional[str]
                 result.errors.names, result.errors.mean_abs(), result.errors.max_abs)}
         if has_models:
             recorded = one_bag.recorded_models(path)
-            if restored_k is not None:
-                for k in [k for k in recorded if k <= restored_k]:
-                    del recorded[k]
+            recorded.drop_through(restored_k)
             cmp = one_bag.compare_models(result.models, recorded)
             report.recorded = True
             report.compared, report.different = cmp['compared'], len(cmp['different'])
             report.unmatched = cmp['undecodable'] + len(cmp['only_recorded'])
         if has_errors:
-            if restored_k is not None:
-                for k in [k for k in recorded_errors if k <= restored_k]:
-                    del recorded_errors[k]
+            recorded_errors.drop_through(restored_k)
             cmp = one_bag.compare_models(result.forecast_errors, recorded_errors)
             report.errors_recorded = True
             report.errors_compared = cmp['compared']

@@ -133,6 +133,12 @@ class RecordedMessages(dict):
 
     undecodable: int = 0
 
+    def drop_through(self, k: Optional[int]) -> None:
+        """Forget the messages of sample indices up to ``k`` (none when ``k`` is None)."""
+        if k is not None:
+            for key in [key for key in self if key <= k]:
+                del self[key]
+
 
 def recorded_models(path, model_topic: Optional[str] = None) -> RecordedMessages:
     """Return ``{k: data}`` of the model messages in the bag (decoded and checked)."""
@@ -287,9 +293,7 @@ def main(argv=None) -> int:
     except InputError as exc:
         print(f'no recorded models to compare with: {exc}; nothing was compared')
         return 1
-    if restored_k is not None:
-        for k in [k for k in recorded if k <= restored_k]:
-            del recorded[k]
+    recorded.drop_through(restored_k)
     cmp = compare_models(result.models, recorded)
     print(f'models compared with the bag: {cmp["identical"]}/{cmp["compared"]} bit-identical, '
           f'{len(cmp["different"])} different, {cmp["undecodable"]} undecodable, '
@@ -308,9 +312,7 @@ def main(argv=None) -> int:
     except bag.BagError as exc:
         print(f'replay_bag: {exc}', file=sys.stderr)
         return 2
-    if restored_k is not None:
-        for k in [k for k in recorded_errors if k <= restored_k]:
-            del recorded_errors[k]
+    recorded_errors.drop_through(restored_k)
     if not recorded_errors and not recorded_errors.undecodable:
         print('no recorded forecast errors to compare with')
         return status
