@@ -78,6 +78,7 @@ def main() -> None:
             ('MLOS-ELM paper, every sample updated', {'delta_pct': 0.0}),
             ('MLOS-ELM paper, delta = 0.005 %', {'delta_pct': 0.005}),
             ('MLOS-ELM product (shipped settings)', PRODUCT),
+            ('MLOS-ELM product, least squares', dict(PRODUCT, estimator='ls')),
             ('MLOS-ELM product, instrumental variables', dict(PRODUCT, estimator='iv')),
             ('numpy reference backend, every sample', {'delta_pct': 0.0, 'backend': 'numpy'})]:
         config = plant.net.config.replace(**changes)

@@ -48,14 +48,15 @@
     # reaches prefilter_noise_pct, shorter below (noise-free: off); 0 = fixed time constant.
     prefilter_tau_s: 0.2
     prefilter_noise_pct: 0.05
-    # 'ls' least squares, or 'iv' instrumental variables (instruments iv_delay samples older,
-    # exponential forgetting iv_forgetting): consistent under noise, slower to settle, and
-    # diverges in the first seconds of a flight with 1 % noise (docs/evaluation.md); 'auto':
-    # iv on noisy data after auto_iv_after least-squares samples, ls on noise-free data.
-    estimator: ls
+    # 'auto': least squares (ls) on noise-free data and for the first auto_iv_after trained
+    # samples, then instrumental variables (iv: instruments iv_delay samples older, exponential
+    # forgetting iv_forgetting), consistent under noise where ls attenuates the dynamics;
+    # plain 'iv' diverges in the first seconds of a flight with 1 % noise (docs/evaluation.md).
+    estimator: auto
     iv_delay: 10
     iv_forgetting: 0.9995
     auto_iv_after: 500        # estimator 'auto': least-squares samples before iv takes over
+    iv_guard: 0.7             # weak instrument (gain denominator < 0.7 x ls'): ls for that update
     # Published model: 'local' linearization about the operating point, or 'frozen' Eq. 9.
     linearization: local
     # Model health: running a-priori error (time constant health_tau_s) below health_error_pct

@@ -148,8 +148,8 @@ NOISE_LEVELS_PCT = (0.05, 0.1, 0.2, 0.5, 1.0)
 NOISE_LEVEL_ALTITUDE_M = 2000.0
 #: Offset of the sweep's noise seed from the Table 1 case's (one draw, scaled per level).
 NOISE_LEVEL_SEED_OFFSET = 15485863
-#: Name of the sweep's product-mode run with ``estimator: auto``.
-PRODUCT_AUTO = f'{PRODUCT} (estimator auto)'
+#: Name of the sweep's product-mode run with ``estimator: ls`` (before 'auto' was the default).
+PRODUCT_LS = f'{PRODUCT} (estimator ls)'
 
 
 @dataclass(frozen=True)
@@ -170,7 +170,7 @@ def _noise_level_job(job) -> NoiseLevelResult:
     paper_config = identifier_config(data, settings)
     config = product_config(data)
     runs = (run_mlos_elm(data, config, horizon, PRODUCT, (), product_observer()),
-            run_mlos_elm(data, config.replace(estimator='auto'), horizon, PRODUCT_AUTO, (),
+            run_mlos_elm(data, config.replace(estimator='ls'), horizon, PRODUCT_LS, (),
                          product_observer()),
             run_rls(data, RLSConfig(forgetting=settings.rls_forgetting), horizon, paper_config),
             run_mlos_elm(data, paper_config, horizon, PAPER))

@@ -72,10 +72,12 @@ class IdentifierConfig:
     a random-walk model of the output weights, Ljung & Gunnarsson 1990; 0 = one covariance
     for both equations), a first-order
     prefilter of time constant ``prefilter_tau_s`` on every signal (0 = off), the estimator
-    ``estimator`` ('ls'; 'iv': instrumental variables with regressors delayed by
-    ``iv_delay`` samples as instruments, exponential forgetting ``iv_forgetting``; 'auto':
-    least squares for the first ``auto_iv_after`` trained samples and on data whose measured
-    noise is below ``prefilter_noise_pct``, instrumental variables otherwise), and the
+    ``estimator`` ('auto', the default: least squares for the first ``auto_iv_after``
+    trained samples and on data whose measured noise is below ``prefilter_noise_pct``,
+    instrumental variables otherwise; 'ls'; 'iv': instrumental variables with regressors
+    delayed by ``iv_delay`` samples as instruments, exponential forgetting
+    ``iv_forgetting``, an update whose instrument is weak, its gain denominator below
+    ``iv_guard`` times least squares', done as least squares), and the
     published model ``linearization`` ('local':
     the first-order expansion of the identified map about the present operating point;
     'frozen': Eq. 9 at alpha). Model health: a running a-priori error of time constant
@@ -116,10 +118,11 @@ class IdentifierConfig:
     output_drift_variance: float = 2e-3
     prefilter_tau_s: float = 0.2
     prefilter_noise_pct: float = 0.05
-    estimator: str = 'ls'
+    estimator: str = 'auto'
     iv_delay: int = 10
     iv_forgetting: float = 0.9995
     auto_iv_after: int = 500
+    iv_guard: float = 0.7
     linearization: str = 'local'
     health_tau_s: float = 2.0
     health_error_pct: Tuple[float, ...] = (1.0,)
@@ -187,6 +190,7 @@ class IdentifierConfig:
                 ('range_margin', 0.0, None, True), ('weight_scale', 0.0, None, False),
                 ('ridge_lambda', 0.0, None, False), ('delta_pct', 0.0, None, True),
                 ('forgetting', 0.0, 1.0, False), ('iv_forgetting', 0.0, 1.0, False),
+                ('iv_guard', 0.0, 1.0, True),
                 ('p_trace_max', 0.0, None, False),
                 ('p_reset', 0.0, None, False), ('sample_period_s', 0.0, None, False),
                 ('slope', 0.0, None, False), ('prior_variance', 0.0, None, False),

@@ -59,7 +59,7 @@ METHODS = ('directional', 'exponential', 'efra', 'none')
 (S_ALPHA, S_LIMIT, S_DELTA, S_METHOD, S_FORGET, S_TRACE, S_RESET, S_EFRA_GAIN, S_EFRA_FLOOR,
  S_EFRA_DAMP, S_POLE, S_IV, S_IV_DELAY, S_FROZEN, S_HEALTH_DECAY, S_WARMUP, S_GATE_SIGMA,
  S_GATE_FLOOR, S_STUCK, S_RELEASE, S_BIAS, S_PRIOR, S_RADIUS, S_IV_FORGET, S_STUCK_NOISE,
- S_PERIOD, S_TAU, S_NOISE_REF, S_OUT_DRIFT, S_IV_AFTER, S_HEALTH_PCT) = range(31)
+ S_PERIOD, S_TAU, S_NOISE_REF, S_OUT_DRIFT, S_IV_AFTER, S_IV_GUARD, S_HEALTH_PCT) = range(32)
 #: Health bits of the published model (0 = valid).
 HEALTH_WARMING_UP, HEALTH_ERROR_HIGH, HEALTH_COVARIANCE = 1, 2, 4
 HEALTH_UNSTABLE, HEALTH_SENSOR_FAULT, HEALTH_LOW_EXCITATION = 8, 16, 32
@@ -228,27 +228,35 @@ def update_plain(p_mat, phi):
 
 
 @njit(cache=True)
-def update_iv(p_mat, phi, zeta, lam, trace_max):
+def update_iv(p_mat, phi, zeta, lam, trace_max, guard):
     """
     Recursive instrumental variables (Ljung 1999 Sec. 11.2) with exponential forgetting.
 
     K = P zeta/(lam + phi^T P zeta), P(k) = (P - K phi^T P)/lam, capped at ``trace_max``.
-    In place, by loops (no BLAS call or temporary matrix: the matrices are a dozen rows).
+    A weak instrument (lam + phi^T P zeta below ``guard`` * (lam + phi^T P phi), the least
+    squares denominator; 0 = never) makes this one update least squares (zeta = phi): the
+    gain of a nearly uncorrelated instrument has no bound. In place, by loops (no BLAS call
+    or temporary matrix: the matrices are a dozen rows).
     """
     n = phi.size
-    p_zeta = _times(p_mat, zeta)
-    denominator = lam
-    for a in range(n):
-        denominator += phi[a] * p_zeta[a]
-    gain = np.empty(n)
-    for a in range(n):
-        gain[a] = p_zeta[a] / denominator
     phi_p = np.empty(n)   # phi^T P
     for c in range(n):
         total = 0.0
         for a in range(n):
             total += phi[a] * p_mat[a, c]
         phi_p[c] = total
+    p_zeta = _times(p_mat, zeta)
+    denominator = lam
+    ls_denominator = lam
+    for a in range(n):
+        denominator += phi[a] * p_zeta[a]
+        ls_denominator += phi_p[a] * phi[a]
+    if guard > 0.0 and not denominator >= guard * ls_denominator:
+        p_zeta = _times(p_mat, phi)
+        denominator = ls_denominator
+    gain = np.empty(n)
+    for a in range(n):
+        gain[a] = p_zeta[a] / denominator
     trace = 0.0
     for a in range(n):
         for c in range(n):
@@ -771,7 +779,8 @@ def update_covariance(p_mat, phi, zeta, use_iv, settings):
     """Update ``p_mat`` in place by the configured method (Eq. 17's P); return the gain."""
     method = int(settings[S_METHOD])
     if use_iv:
-        return update_iv(p_mat, phi, zeta, settings[S_IV_FORGET], settings[S_TRACE])
+        return update_iv(p_mat, phi, zeta, settings[S_IV_FORGET], settings[S_TRACE],
+                         settings[S_IV_GUARD])
     if method == 0:
         return update_directional(p_mat, phi, settings[S_FORGET])
     if method == 1:

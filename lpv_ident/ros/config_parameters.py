@@ -93,6 +93,9 @@ IDENTIFIER_FIELDS = {
                          high=1000),
     'iv_forgetting': FieldDoc('Instrumental variables: exponential forgetting factor.',
                               above=0.0, high=1.0),
+    'iv_guard': FieldDoc('Instrumental variables: an update whose gain denominator is below '
+                         "iv_guard times least squares' (a weak instrument) is done as least "
+                         'squares; 0 = never.', low=0.0, high=1.0),
     'linearization': FieldDoc("Product mode published model: 'local' (first-order expansion "
                               "of the identified map about the operating point) or 'frozen' "
                               '(Eq. 9 at alpha).', choices=LINEARIZATIONS),

@@ -3,7 +3,7 @@
 from lpv_ident.evaluation.cli import main
 from lpv_ident.evaluation.experiment import EvaluationSettings, PAPER, PRODUCT
 from lpv_ident.evaluation.report import noise_level_table
-from lpv_ident.evaluation.robustness import noise_level_sweep, PRODUCT_AUTO
+from lpv_ident.evaluation.robustness import noise_level_sweep, PRODUCT_LS
 from lpv_ident.utils.validation import InputError
 import numpy as np
 import pytest
@@ -19,7 +19,7 @@ def levels():
 def test_errors_grow_with_the_noise_and_product_mode_stays_bounded(levels):
     low, high = levels
     assert (low.noise_pct, high.noise_pct) == (0.1, 1.0)
-    assert set(low.stats) == {PRODUCT, PRODUCT_AUTO, 'RLS', PAPER}
+    assert set(low.stats) == {PRODUCT, PRODUCT_LS, 'RLS', PAPER}
     # ten times the noise: every product-mode average at least doubles ...
     assert np.all(high.stats[PRODUCT].average > 2.0 * low.stats[PRODUCT].average)
     # ... and stays within the noise bound at the maximum (1 %: 1.2 % allowed), where RLS and
@@ -27,8 +27,8 @@ def test_errors_grow_with_the_noise_and_product_mode_stays_bounded(levels):
     assert high.stats[PRODUCT].maximum.max() < 1.2
     assert np.all(high.stats[PRODUCT].maximum < high.stats['RLS'].maximum)
     assert high.stats[PAPER].maximum.max() > 10.0
-    assert high.stats[PRODUCT_AUTO].maximum.max() < 1.2   # its least-squares warm-up holds
-    assert 0.0 <= high.invalid_fraction[PRODUCT] < 0.5 and PRODUCT_AUTO in high.invalid_fraction
+    assert high.stats[PRODUCT_LS].maximum.max() < 1.2
+    assert 0.0 <= high.invalid_fraction[PRODUCT] < 0.5 and PRODUCT_LS in high.invalid_fraction
 
 
 def test_sweep_reproduces_bit_for_bit(levels):

@@ -28,8 +28,13 @@ ROWS = engine_like_rows(300, seed=13)
 
 @pytest.fixture(scope='module')
 def good_state(tmp_path_factory):
-    """Return a state saved by a stage after 300 samples: its bytes and (meta, arrays)."""
-    stage = IdentifierStage(MLOSELM(IdentifierConfig()))
+    """
+    Return a state saved by a stage after 300 samples: its bytes and (meta, arrays).
+
+    Least squares, whose covariances the loader checks for symmetry and positive
+    definiteness (instrumental variables' are not symmetric: see the 'auto' test below).
+    """
+    stage = IdentifierStage(MLOSELM(IdentifierConfig(estimator='ls')))
     for k, row in enumerate(ROWS):
         msg = sample_message(k, row, stream_id=2)
         stage.process(msg.name, msg.position, k * 20_000_000)
@@ -152,6 +157,26 @@ def test_a_corrupt_state_is_refused_with_one_clear_line(good_state, tmp_path, ki
     if kind != 'bad stream bookkeeping':   # the core's own loader reads no stream part
         with pytest.raises(StateError):
             MLOSELM.load(path)
+
+
+def test_an_auto_estimator_state_with_a_negative_covariance_diagonal_is_refused(tmp_path):
+    # the shipped estimator: instrumental variables once noisy data has been trained on
+    config = IdentifierConfig(auto_iv_after=100)
+    stage = IdentifierStage(MLOSELM(config))
+    rng = np.random.default_rng(4)
+    for k, row in enumerate(ROWS):
+        noisy = np.asarray(row, dtype=float) * (1.0 + 0.002 * rng.uniform(-1.0, 1.0, len(row)))
+        msg = sample_message(k, noisy, stream_id=2)
+        stage.process(msg.name, msg.position, k * 20_000_000)
+    assert stage.identifier.noise_pct > config.prefilter_noise_pct
+    p_mat = stage.identifier.P
+    assert np.max(np.abs(p_mat - p_mat.T)) > 1e-6 * np.max(np.abs(p_mat))   # iv has run
+    path = tmp_path / 'state.npz'
+    stage.save(path)
+    assert IdentifierStage.load(path).guard.last_k == len(ROWS) - 1
+    path.write_bytes(rewritten(_negate_p)(path.read_bytes(), read_state(path)))
+    with pytest.raises(StateError, match='P has a diagonal entry that is not positive'):
+        IdentifierStage.load(path)
 
 
 def test_the_good_state_and_its_rewritten_copy_load(good_state, tmp_path):

@@ -10,8 +10,14 @@ import pytest
 
 
 def product_config(**changes) -> IdentifierConfig:
-    """Product mode over the synthetic plant's ranges."""
-    return IdentifierConfig(range_min=RANGES_MIN, range_max=RANGES_MAX).replace(**changes)
+    """
+    Product mode over the synthetic plant's ranges, least squares unless ``changes`` say not.
+
+    The plant's noise-free steps read as 0.1-1 % noise to the measured-noise estimate, so
+    the shipped 'auto' would hand it to instrumental variables (see the weak-instrument test).
+    """
+    return IdentifierConfig(range_min=RANGES_MIN, range_max=RANGES_MAX,
+                            estimator='ls').replace(**changes)
 
 
 class AffinePlant:
@@ -302,7 +308,7 @@ def test_instrumental_variables_are_consistent_where_least_squares_is_biased():
         phi = np.array([measured[k]])
         gain = pk.update_plain(p_ls, phi)
         beta_ls += gain[0] * (target[k] - phi[0] * beta_ls)
-        gain = pk.update_iv(p_iv, phi, np.array([measured[k - 3]]), 1.0, 1e9)
+        gain = pk.update_iv(p_iv, phi, np.array([measured[k - 3]]), 1.0, 1e9, 0.0)
         beta_iv += gain[0] * (target[k] - phi[0] * beta_iv)
     attenuation = signal.var() / (signal.var() + 0.81)
     assert beta_ls == pytest.approx(0.8 * attenuation, rel=0.1)
@@ -512,7 +518,7 @@ def test_auto_estimator_is_least_squares_without_noise_and_iv_after_its_warm_up_
     from lpv_ident.evaluation.experiment import product_config as shipped
     from lpv_ident.evaluation.tuning import tuning_flight
     clean, _ = tuning_flight(1, False, 20.0)
-    base = shipped(clean)
+    base = shipped(clean).replace(estimator='ls')
     ls_clean, _ = _models(base, clean)
     auto_clean, _ = _models(base.replace(estimator='auto'), clean)
     assert np.array_equal(ls_clean, auto_clean)          # noise-free: least squares
@@ -539,8 +545,45 @@ def test_auto_estimator_stays_bounded_with_heavy_noise():
     assert np.nanmax(errors) < 2.0
 
 
+def test_weak_instruments_fall_back_to_least_squares():
+    # Noise-free steps held 9 samples, prefilter off: the measured-noise estimate reads about
+    # 0.3 % and 'auto' turns to instrumental variables, whose instruments 10 samples older are
+    # nearly uncorrelated with the regressors; without the guard the weights run away
+    config = product_config(prefilter_tau_s=0.0, linearization='frozen', delta_pct=0.0,
+                            prior_variance=1e6, output_drift_variance=2e-2, estimator='auto')
+    plant = AffinePlant(config)
+    x, u, y = plant.simulate(4000, hold=9)
+    worst = {}
+    for guard in (0.0, config.iv_guard):
+        ident = MLOSELM(config.replace(iv_guard=guard))
+        results = run(ident, x, u, y)
+        assert ident.noise_pct > config.prefilter_noise_pct
+        errors = [np.max(np.abs(r.error_pct)) for r in results[2000:] if r.trained]
+        worst[guard] = (max(errors), ident.n_gated)
+    assert worst[0.0][0] > 10.0 or worst[0.0][1] > 100        # unguarded: diverged or gated
+    assert worst[config.iv_guard][0] < 0.5 and worst[config.iv_guard][1] == 0
+
+
+def test_iv_guard_makes_a_weak_instruments_update_least_squares():
+    rng = np.random.default_rng(2)
+    phi, zeta = rng.standard_normal(6), rng.standard_normal(6)
+    zeta_strong = phi + 0.1 * zeta
+    p0 = 10.0 * np.eye(6)
+    p_ls = p0.copy()
+    gain_ls = pk.update_iv(p_ls, phi, phi, 0.999, 1e9, 0.0)
+    p_weak = p0.copy()
+    np.testing.assert_array_equal(pk.update_iv(p_weak, phi, zeta, 0.999, 1e9, 0.7), gain_ls)
+    np.testing.assert_array_equal(p_weak, p_ls)
+    p_strong, p_plain = p0.copy(), p0.copy()
+    np.testing.assert_array_equal(pk.update_iv(p_strong, phi, zeta_strong, 0.999, 1e9, 0.7),
+                                  pk.update_iv(p_plain, phi, zeta_strong, 0.999, 1e9, 0.0))
+    assert not np.allclose(p_strong, p_ls)
+
+
 def test_auto_estimator_settings_are_validated():
     with pytest.raises(ValueError, match='auto_iv_after'):
         product_config(estimator='auto', auto_iv_after=-1)
     with pytest.raises(ValueError, match='estimator'):
         product_config(estimator='tls')
+    with pytest.raises(ValueError, match='iv_guard'):
+        product_config(iv_guard=1.5)

@@ -56,7 +56,9 @@ def test_a_state_that_could_not_be_loaded_is_not_saved(tmp_path):
     stage.save(path)
     good = path.read_bytes()
     stage.identifier.P[...] *= -1.0
-    with pytest.raises(StateError, match='positive definite'):
+    # the default estimator ('auto') may use instrumental variables, whose P is checked by its
+    # diagonal (least squares': positive definite)
+    with pytest.raises(StateError, match='not positive'):
         stage.save(path)
     assert path.read_bytes() == good
 
