@@ -414,8 +414,13 @@ def test_no_gating_on_clean_or_noisy_data_without_faults():
 
 
 # ------------------------------------------------------------------------------ engineering
-def test_save_restore_continues_bit_identically(tmp_path):
-    config = product_config(estimator='iv')
+@pytest.mark.parametrize('changes', [
+    {'estimator': 'iv'},
+    # the shipped estimator, turning to instrumental variables only after the restore (the
+    # plant's steps read as noise): the trained-sample count must survive the state file
+    {'estimator': 'auto', 'auto_iv_after': 900}])
+def test_save_restore_continues_bit_identically(tmp_path, changes):
+    config = product_config(**changes)
     x, u, y = AffinePlant(config).simulate(1400)
     reference, first = MLOSELM(config), MLOSELM(config)
     run(reference, x[:700], u[:700], y[:700])
@@ -435,10 +440,12 @@ def test_save_restore_continues_bit_identically(tmp_path):
         np.testing.assert_array_equal(a.model.g, b.model.g)
     np.testing.assert_array_equal(restored.P, reference.P)
     np.testing.assert_array_equal(restored.P_output, reference.P_output)
+    assert np.max(np.abs(reference.P - reference.P.T)) > 0.0   # instrumental variables ran
 
 
-def test_compiled_kernel_matches_its_python_execution():
-    config = product_config()
+@pytest.mark.parametrize('changes', [{}, {'estimator': 'auto', 'auto_iv_after': 300}])
+def test_compiled_kernel_matches_its_python_execution(changes):
+    config = product_config(**changes)
     x, u, y = AffinePlant(config).simulate(800)
     x, u, y = _noisy(x, 7), _noisy(u, 8), _noisy(y, 9)
     fast = MLOSELM(config.replace(backend='numba'))
@@ -449,6 +456,8 @@ def test_compiled_kernel_matches_its_python_execution():
             b.updated, b.gated, b.model.health.reasons)
     np.testing.assert_allclose(fast.beta, slow.beta, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(fast.model.A, slow.model.A, rtol=1e-10, atol=1e-12)
+    if changes:   # instrumental variables ran in both
+        assert np.max(np.abs(slow.P - slow.P.T)) > 0.0
 
 
 @pytest.mark.parametrize('changes, match', [
