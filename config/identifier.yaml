@@ -64,6 +64,7 @@
     # at least warmup_samples trained samples.
     health_tau_s: 2.0
     health_error_pct: [1.0]
+    health_noise_factor: 3.0  # the limit is at least 3 x the largest measured noise sigma (%)
     max_spectral_radius: 1.0
     warmup_samples: 100
     # Sensor-fault gating: a-priori error above gate_sigma running RMS errors and above

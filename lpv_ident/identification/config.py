@@ -82,7 +82,9 @@ class IdentifierConfig:
     the first-order expansion of the identified map about the present operating point;
     'frozen': Eq. 9 at alpha). Model health: a running a-priori error of time constant
     ``health_tau_s`` must stay below ``health_error_pct`` (percent, per output, or one value
-    for all) after ``warmup_samples`` trained samples, and the spectral radius of A must not
+    for all; at least ``health_noise_factor`` times the largest measured noise standard
+    deviation, the error a right model makes on noisy data) after ``warmup_samples`` trained
+    samples, and the spectral radius of A must not
     exceed ``max_spectral_radius``. Sensor-fault gating: a sample whose
     a-priori error exceeds ``gate_sigma`` running RMS errors and ``gate_floor_pct`` percent, or
     whose signal has repeated one value for ``stuck_samples`` samples (while its sample-to-sample
@@ -126,6 +128,7 @@ class IdentifierConfig:
     linearization: str = 'local'
     health_tau_s: float = 2.0
     health_error_pct: Tuple[float, ...] = (1.0,)
+    health_noise_factor: float = 3.0
     max_spectral_radius: float = 1.0
     warmup_samples: int = 100
     gate_sigma: float = 8.0
@@ -199,6 +202,7 @@ class IdentifierConfig:
                 ('prefilter_tau_s', 0.0, None, True),
                 ('prefilter_noise_pct', 0.0, None, True),
                 ('health_tau_s', 0.0, None, False), ('gate_sigma', 0.0, None, True),
+                ('health_noise_factor', 0.0, None, True),
                 ('max_spectral_radius', 0.0, None, False),
                 ('gate_floor_pct', 0.0, None, True), ('stuck_noise_pct', 0.0, None, True)):
             value = as_scalar(name, getattr(self, name), low, high, low_inclusive=low_inclusive)

@@ -266,6 +266,7 @@ class MLOSELM:
             product.S_NOISE_REF: config.prefilter_noise_pct,
             product.S_OUT_DRIFT: config.output_drift_variance,
             product.S_IV_AFTER: config.auto_iv_after, product.S_IV_GUARD: config.iv_guard,
+            product.S_HEALTH_NOISE: config.health_noise_factor,
         }
         settings = np.zeros(product.S_HEALTH_PCT + len(config.health_error_pct))
         for index, value in values.items():

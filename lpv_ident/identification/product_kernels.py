@@ -59,7 +59,8 @@ METHODS = ('directional', 'exponential', 'efra', 'none')
 (S_ALPHA, S_LIMIT, S_DELTA, S_METHOD, S_FORGET, S_TRACE, S_RESET, S_EFRA_GAIN, S_EFRA_FLOOR,
  S_EFRA_DAMP, S_POLE, S_IV, S_IV_DELAY, S_FROZEN, S_HEALTH_DECAY, S_WARMUP, S_GATE_SIGMA,
  S_GATE_FLOOR, S_STUCK, S_RELEASE, S_BIAS, S_PRIOR, S_RADIUS, S_IV_FORGET, S_STUCK_NOISE,
- S_PERIOD, S_TAU, S_NOISE_REF, S_OUT_DRIFT, S_IV_AFTER, S_IV_GUARD, S_HEALTH_PCT) = range(32)
+ S_PERIOD, S_TAU, S_NOISE_REF, S_OUT_DRIFT, S_IV_AFTER, S_IV_GUARD, S_HEALTH_NOISE,
+ S_HEALTH_PCT) = range(33)
 #: Health bits of the published model (0 = valid).
 HEALTH_WARMING_UP, HEALTH_ERROR_HIGH, HEALTH_COVARIANCE = 1, 2, 4
 HEALTH_UNSTABLE, HEALTH_SENSOR_FAULT, HEALTH_LOW_EXCITATION = 8, 16, 32
@@ -639,8 +640,15 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
     if memory[o_cnt + C_TRAINED] < settings[S_WARMUP]:
         health |= HEALTH_WARMING_UP
     n_limits = int(settings.size - S_HEALTH_PCT)
+    # no a-priori error is called high while it is within S_HEALTH_NOISE times the largest
+    # measured noise standard deviation (%): the error of a right model on noisy data
+    o_level = offsets[12]
+    noise = 0.0
     for m in range(n_out):
-        limit = settings[S_HEALTH_PCT + (m if n_limits > 1 else 0)]
+        noise = max(noise, memory[o_level + m])
+    floor = settings[S_HEALTH_NOISE] * noise
+    for m in range(n_out):
+        limit = max(settings[S_HEALTH_PCT + (m if n_limits > 1 else 0)], floor)
         out[ofs_health + m] = memory[o_err + m]
         if memory[o_err + m] > limit:
             health |= HEALTH_ERROR_HIGH

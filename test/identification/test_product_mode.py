@@ -589,6 +589,30 @@ def test_iv_guard_makes_a_weak_instruments_update_least_squares():
     assert not np.allclose(p_strong, p_ls)
 
 
+def test_error_limit_rises_with_the_measured_noise():
+    # 1 % noise: instrumental variables' a-priori errors (which, unlike least squares', do not
+    # fit the noise) sit above the fixed 1 % limit; the limit of 3 noise sigmas keeps their
+    # models valid, and the noise-free start of the flight is unaffected
+    from lpv_ident.evaluation.experiment import product_config as shipped
+    from lpv_ident.evaluation.tuning import tuning_flight
+    data, _ = tuning_flight(1, True, 120.0, noise_pct=1.0)
+    invalid, error_high = {}, {}
+    for factor in (0.0, 3.0):
+        ident = MLOSELM(shipped(data).replace(health_noise_factor=factor))
+        reasons = []
+        for k in range(data.n):
+            result = ident.step(k, data.x_meas[k], data.u_meas[k], data.y_meas[k],
+                                t_s=float(data.t_s[k]))
+            reasons.append(result.model.health.reasons if result.model else ('none',))
+        invalid[factor] = np.mean([bool(r) for r in reasons])
+        error_high[factor] = np.mean(['error_high' in r for r in reasons])
+        assert ident.noise_pct > 0.5   # sigma of 1 % uniform noise: 0.58 %
+    assert error_high[0.0] > 0.2 and error_high[3.0] < 0.5 * error_high[0.0]
+    assert invalid[3.0] < invalid[0.0]
+    with pytest.raises(ValueError, match='health_noise_factor'):
+        product_config(health_noise_factor=-1.0)
+
+
 def test_auto_estimator_settings_are_validated():
     with pytest.raises(ValueError, match='auto_iv_after'):
         product_config(estimator='auto', auto_iv_after=-1)
