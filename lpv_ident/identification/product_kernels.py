@@ -605,6 +605,12 @@ def update_noise_level(raw, memory, o_raw, o_raw2, o_level, o_cnt, n_x, n_reg, n
             second = raw[signal] - 2.0 * memory[o_raw + signal] + memory[o_raw2 + signal]
             sigma = abs(second) / SECOND_DIFFERENCE_TO_SIGMA * 100.0 / value if value else 0.0
             memory[o_level + m] = (1.0 - weight) * memory[o_level + m] + weight * sigma
+    return largest_noise_level(memory, o_level, n_out)
+
+
+@njit(cache=True)
+def largest_noise_level(memory, o_level, n_out):
+    """Return the largest running noise estimate (sigma, %) of the states and outputs."""
     largest = 0.0
     for m in range(n_out):
         largest = max(largest, memory[o_level + m])
@@ -642,11 +648,7 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
     n_limits = int(settings.size - S_HEALTH_PCT)
     # no a-priori error is called high while it is within S_HEALTH_NOISE times the largest
     # measured noise standard deviation (%): the error of a right model on noisy data
-    o_level = offsets[12]
-    noise = 0.0
-    for m in range(n_out):
-        noise = max(noise, memory[o_level + m])
-    floor = settings[S_HEALTH_NOISE] * noise
+    floor = settings[S_HEALTH_NOISE] * largest_noise_level(memory, offsets[12], n_out)
     for m in range(n_out):
         limit = max(settings[S_HEALTH_PCT + (m if n_limits > 1 else 0)], floor)
         out[ofs_health + m] = memory[o_err + m]

@@ -105,7 +105,7 @@ IDENTIFIER_FIELDS = {
                                  'this, % (one value for all outputs or one per output).',
                                  low=0.0, constraint='1 entry or one per output'),
     'health_noise_factor': FieldDoc('Model health: the error limit is at least this many times '
-                                    'the largest measured noise standard deviation, % (0 = '
+                                    'the largest measured noise standard deviation (0 = '
                                     'health_error_pct alone).', low=0.0),
     'max_spectral_radius': FieldDoc('Model health: largest spectral radius of A of a valid '
                                     'model.', above=0.0),
