@@ -160,6 +160,9 @@ class MLOSELM:
         self.last_t_s: Optional[float] = None
         self.n_samples = self.n_trained = self.n_updates = self.n_gaps = 0
         self.n_p_resets = self.n_numerical_skips = self.n_gated = 0
+        #: Product mode, since this object was made (not in the state file): updates by
+        #: instrumental variables, and those of them with a weak instrument (``iv_guard``).
+        self.n_iv_updates = self.n_iv_weak = 0
         self.rejected: Dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         center, half = self.normalizer.center, self.normalizer.half_span
         self._center, self._half_span = center, half
@@ -369,6 +372,9 @@ class MLOSELM:
             return StepResult(k=k, accepted=True, model=self.model, gated=gated)
         self.n_trained += 1
         self.n_p_resets += int(out[2])
+        estimator = int(out[8])
+        self.n_iv_updates += int(estimator >= product.ESTIMATOR_IV)
+        self.n_iv_weak += int(estimator == product.ESTIMATOR_IV_WEAK)
         if outcome == product.OUTCOME_UPDATED:
             self.n_updates += 1
         elif outcome == product.OUTCOME_DISCARDED:

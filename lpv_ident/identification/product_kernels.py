@@ -40,7 +40,8 @@ Layouts (one float64 vector each): ``consts`` = [W, b, group, center, half_span]
 ``settings`` indexed by the ``S_*`` constants; ``weights`` = [beta | P] (P: the state
 equation's covariance, the L x L ``p_output`` the output equation's); ``memory`` indexed by
 :func:`memory_layout`; the output of :func:`product_step` has ``HEADER`` entries
-[status, outcome, p_was_reset, alpha_norm, gated bits, health bits, excitation, noise %], then
+[status, outcome, p_was_reset, alpha_norm, gated bits, health bits, excitation, noise %,
+estimator of the update (ESTIMATOR_* codes)], then
 y_prior, target, error_pct (n_out each), A, B, C, D (row-major), f (n_x), g (n_out) and the
 running a-priori error (n_out, percent).
 """
@@ -51,7 +52,10 @@ from lpv_ident.identification.mlos_elm_kernels import split_consts
 from numba import njit
 import numpy as np
 
-HEADER = 8
+HEADER = 9
+#: Header entry 8: no update, least squares, instrumental variables, instrumental variables
+#: with a weak instrument in one of the two covariances (that one updated as least squares).
+ESTIMATOR_NONE, ESTIMATOR_LS, ESTIMATOR_IV, ESTIMATOR_IV_WEAK = range(4)
 STATUS_OK, STATUS_NON_FINITE, STATUS_OUT_OF_RANGE = 0, 1, 2
 OUTCOME_NONE, OUTCOME_KEPT, OUTCOME_UPDATED, OUTCOME_DISCARDED, OUTCOME_INITIALIZED = range(5)
 OUTCOME_GATED = 5
@@ -237,7 +241,8 @@ def update_iv(p_mat, phi, zeta, lam, trace_max, guard):
     A weak instrument (lam + phi^T P zeta below ``guard`` * (lam + phi^T P phi), the least
     squares denominator; 0 = never) makes this one update least squares (zeta = phi): the
     gain of a nearly uncorrelated instrument has no bound. In place, by loops (no BLAS call
-    or temporary matrix: the matrices are a dozen rows).
+    or temporary matrix: the matrices are a dozen rows). Returns the gain and whether the
+    instrument was weak.
     """
     n = phi.size
     phi_p = np.empty(n)   # phi^T P
@@ -252,7 +257,8 @@ def update_iv(p_mat, phi, zeta, lam, trace_max, guard):
     for a in range(n):
         denominator += phi[a] * p_zeta[a]
         ls_denominator += phi_p[a] * phi[a]
-    if guard > 0.0 and not denominator >= guard * ls_denominator:
+    weak = guard > 0.0 and not denominator >= guard * ls_denominator
+    if weak:
         p_zeta = _times(p_mat, phi)
         denominator = ls_denominator
     gain = np.empty(n)
@@ -268,7 +274,7 @@ def update_iv(p_mat, phi, zeta, lam, trace_max, guard):
         for a in range(n):
             for c in range(n):
                 p_mat[a, c] *= scale
-    return gain
+    return gain, weak
 
 
 @njit(cache=True)
@@ -751,8 +757,10 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
         regressor(w_in, b_in, group, zi, zi[alpha_index], zeta)
     # the state equation's covariance, then the output equation's: the same update, plus
     # the random-walk variance of the output weights (Ljung & Gunnarsson 1990)
-    gain = update_covariance(p_mat, phi, zeta, use_iv, settings)
-    gain_out = update_covariance(p_out, phi, zeta, use_iv, settings)
+    gain, weak = update_covariance(p_mat, phi, zeta, use_iv, settings)
+    gain_out, weak_out = update_covariance(p_out, phi, zeta, use_iv, settings)
+    out[8] = (ESTIMATOR_LS if not use_iv else
+              ESTIMATOR_IV_WEAK if weak or weak_out else ESTIMATOR_IV)
     drift = settings[S_OUT_DRIFT]
     reset = False
     reset_out = False
@@ -786,16 +794,20 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
 
 @njit(cache=True)
 def update_covariance(p_mat, phi, zeta, use_iv, settings):
-    """Update ``p_mat`` in place by the configured method (Eq. 17's P); return the gain."""
+    """
+    Update ``p_mat`` in place by the configured method (Eq. 17's P).
+
+    Returns the gain and whether an instrumental-variables update found its instrument weak.
+    """
     method = int(settings[S_METHOD])
     if use_iv:
         return update_iv(p_mat, phi, zeta, settings[S_IV_FORGET], settings[S_TRACE],
                          settings[S_IV_GUARD])
     if method == 0:
-        return update_directional(p_mat, phi, settings[S_FORGET])
+        return update_directional(p_mat, phi, settings[S_FORGET]), False
     if method == 1:
-        return update_exponential(p_mat, phi, settings[S_FORGET], settings[S_TRACE])
+        return update_exponential(p_mat, phi, settings[S_FORGET], settings[S_TRACE]), False
     if method == 2:
         return update_efra(p_mat, phi, settings[S_FORGET], settings[S_EFRA_GAIN],
-                           settings[S_EFRA_FLOOR], settings[S_EFRA_DAMP])
-    return update_plain(p_mat, phi)
+                           settings[S_EFRA_FLOOR], settings[S_EFRA_DAMP]), False
+    return update_plain(p_mat, phi), False

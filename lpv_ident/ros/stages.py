@@ -255,6 +255,7 @@ class IdentifierStage:
         values['gated'] = core.n_gated
         if core.noise_pct is not None:
             values['noise_pct'] = f'{core.noise_pct:.4g}'
+            values['iv_updates'], values['iv_weak'] = core.n_iv_updates, core.n_iv_weak
         model = core.model
         if model is not None and model.health is not None:
             values['model.valid'] = model.health.valid

@@ -308,7 +308,7 @@ def test_instrumental_variables_are_consistent_where_least_squares_is_biased():
         phi = np.array([measured[k]])
         gain = pk.update_plain(p_ls, phi)
         beta_ls += gain[0] * (target[k] - phi[0] * beta_ls)
-        gain = pk.update_iv(p_iv, phi, np.array([measured[k - 3]]), 1.0, 1e9, 0.0)
+        gain, _ = pk.update_iv(p_iv, phi, np.array([measured[k - 3]]), 1.0, 1e9, 0.0)
         beta_iv += gain[0] * (target[k] - phi[0] * beta_iv)
     attenuation = signal.var() / (signal.var() + 0.81)
     assert beta_ls == pytest.approx(0.8 * attenuation, rel=0.1)
@@ -568,9 +568,11 @@ def test_weak_instruments_fall_back_to_least_squares():
         results = run(ident, x, u, y)
         assert ident.noise_pct > config.prefilter_noise_pct
         errors = [np.max(np.abs(r.error_pct)) for r in results[2000:] if r.trained]
-        worst[guard] = (max(errors), ident.n_gated)
+        worst[guard] = (max(errors), ident.n_gated, ident.n_iv_weak)
+        assert ident.n_iv_updates > 400   # unguarded: until its runaway is gated
     assert worst[0.0][0] > 10.0 or worst[0.0][1] > 100        # unguarded: diverged or gated
     assert worst[config.iv_guard][0] < 0.5 and worst[config.iv_guard][1] == 0
+    assert worst[0.0][2] == 0 and worst[config.iv_guard][2] > 0   # counted where it acts
 
 
 def test_iv_guard_makes_a_weak_instruments_update_least_squares():
@@ -579,13 +581,17 @@ def test_iv_guard_makes_a_weak_instruments_update_least_squares():
     zeta_strong = phi + 0.1 * zeta
     p0 = 10.0 * np.eye(6)
     p_ls = p0.copy()
-    gain_ls = pk.update_iv(p_ls, phi, phi, 0.999, 1e9, 0.0)
+    gain_ls, _ = pk.update_iv(p_ls, phi, phi, 0.999, 1e9, 0.0)
     p_weak = p0.copy()
-    np.testing.assert_array_equal(pk.update_iv(p_weak, phi, zeta, 0.999, 1e9, 0.7), gain_ls)
+    gain_weak, weak = pk.update_iv(p_weak, phi, zeta, 0.999, 1e9, 0.7)
+    assert weak
+    np.testing.assert_array_equal(gain_weak, gain_ls)
     np.testing.assert_array_equal(p_weak, p_ls)
     p_strong, p_plain = p0.copy(), p0.copy()
-    np.testing.assert_array_equal(pk.update_iv(p_strong, phi, zeta_strong, 0.999, 1e9, 0.7),
-                                  pk.update_iv(p_plain, phi, zeta_strong, 0.999, 1e9, 0.0))
+    gain_strong, weak = pk.update_iv(p_strong, phi, zeta_strong, 0.999, 1e9, 0.7)
+    assert not weak
+    np.testing.assert_array_equal(gain_strong,
+                                  pk.update_iv(p_plain, phi, zeta_strong, 0.999, 1e9, 0.0)[0])
     assert not np.allclose(p_strong, p_ls)
 
 
@@ -607,6 +613,9 @@ def test_error_limit_rises_with_the_measured_noise():
         invalid[factor] = np.mean([bool(r) for r in reasons])
         error_high[factor] = np.mean(['error_high' in r for r in reasons])
         assert ident.noise_pct > 0.5   # sigma of 1 % uniform noise: 0.58 %
+        # every update after the 500-sample warm-up is instrumental variables', and on the
+        # engine no instrument is weak
+        assert ident.n_iv_updates == ident.n_trained - 500 and ident.n_iv_weak == 0
     assert error_high[0.0] > 0.2 and error_high[3.0] < 0.5 * error_high[0.0]
     assert invalid[3.0] < invalid[0.0]
     with pytest.raises(ValueError, match='health_noise_factor'):

@@ -118,6 +118,7 @@ def test_malformed_samples_are_rejected_counted_and_leave_the_state_alone(suite)
     for k, row in enumerate(rows):
         core.step(k, row[:2], row[2:3], row[3:], t_s=k * 0.02)
     assert diag['noise_pct'] == f'{core.noise_pct:.4g}'
+    assert (diag['iv_updates'], diag['iv_weak']) == (str(core.n_iv_updates), str(core.n_iv_weak))
 
 
 def test_identifier_restart_from_saved_state_continues_the_model_sequence(suite, tmp_path):
