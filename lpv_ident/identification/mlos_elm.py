@@ -160,9 +160,9 @@ class MLOSELM:
         self.last_t_s: Optional[float] = None
         self.n_samples = self.n_trained = self.n_updates = self.n_gaps = 0
         self.n_p_resets = self.n_numerical_skips = self.n_gated = 0
-        #: Product mode, since this object was made (not in the state file): updates by
-        #: instrumental variables, and those of them with a weak instrument (``iv_guard``).
-        self.n_iv_updates = self.n_iv_weak = 0
+        # product mode, since this object was made (not in the state file): updates by
+        # instrumental variables, and those of them with a weak instrument (``iv_guard``)
+        self._iv_counts = np.zeros(2)
         self.rejected: Dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         center, half = self.normalizer.center, self.normalizer.half_span
         self._center, self._half_span = center, half
@@ -348,7 +348,7 @@ class MLOSELM:
         """Product mode: one call of the product kernel, then the bookkeeping of :meth:`step`."""
         out = self._step_kernel(parts[0], parts[1], parts[2], self._consts, self._settings,
                                 self._weights, self._weights_prior, self._p_output,
-                                self._memory, self._memory_offsets, train)
+                                self._memory, self._memory_offsets, train, self._iv_counts)
         status, outcome = int(out[0]), int(out[1])
         if status != product.STATUS_OK:
             return self._reject_value(k, status, np.concatenate(parts))
@@ -372,9 +372,6 @@ class MLOSELM:
             return StepResult(k=k, accepted=True, model=self.model, gated=gated)
         self.n_trained += 1
         self.n_p_resets += int(out[2])
-        estimator = int(out[8])
-        self.n_iv_updates += int(estimator >= product.ESTIMATOR_IV)
-        self.n_iv_weak += int(estimator == product.ESTIMATOR_IV_WEAK)
         if outcome == product.OUTCOME_UPDATED:
             self.n_updates += 1
         elif outcome == product.OUTCOME_DISCARDED:
@@ -567,6 +564,16 @@ class MLOSELM:
                            prefix + 'asymmetry': float(np.max(np.abs(p_mat - p_mat.T))),
                            prefix + 'positive_definite': bool(eig[0] > 0.0)})
         return health
+
+    @property
+    def n_iv_updates(self) -> int:
+        """Product mode: updates by instrumental variables since this object was made."""
+        return int(self._iv_counts[0])
+
+    @property
+    def n_iv_weak(self) -> int:
+        """Of :attr:`n_iv_updates`, those with a weak instrument, done as least squares."""
+        return int(self._iv_counts[1])
 
     @property
     def noise_pct(self) -> Optional[float]:

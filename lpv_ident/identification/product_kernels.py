@@ -40,8 +40,7 @@ Layouts (one float64 vector each): ``consts`` = [W, b, group, center, half_span]
 ``settings`` indexed by the ``S_*`` constants; ``weights`` = [beta | P] (P: the state
 equation's covariance, the L x L ``p_output`` the output equation's); ``memory`` indexed by
 :func:`memory_layout`; the output of :func:`product_step` has ``HEADER`` entries
-[status, outcome, p_was_reset, alpha_norm, gated bits, health bits, excitation, noise %,
-estimator of the update (ESTIMATOR_* codes)], then
+[status, outcome, p_was_reset, alpha_norm, gated bits, health bits, excitation, noise %], then
 y_prior, target, error_pct (n_out each), A, B, C, D (row-major), f (n_x), g (n_out) and the
 running a-priori error (n_out, percent).
 """
@@ -52,10 +51,7 @@ from lpv_ident.identification.mlos_elm_kernels import split_consts
 from numba import njit
 import numpy as np
 
-HEADER = 9
-#: Header entry 8: no update, least squares, instrumental variables, instrumental variables
-#: with a weak instrument in one of the two covariances (that one updated as least squares).
-ESTIMATOR_NONE, ESTIMATOR_LS, ESTIMATOR_IV, ESTIMATOR_IV_WEAK = range(4)
+HEADER = 8
 STATUS_OK, STATUS_NON_FINITE, STATUS_OUT_OF_RANGE = 0, 1, 2
 OUTCOME_NONE, OUTCOME_KEPT, OUTCOME_UPDATED, OUTCOME_DISCARDED, OUTCOME_INITIALIZED = range(5)
 OUTCOME_GATED = 5
@@ -393,7 +389,7 @@ def spectral_radius(out, base, n_x):
 
 @njit(cache=True)
 def product_step(x, u, y, consts, settings, weights, weights_prior, p_output, memory, offsets,
-                 train):
+                 train, iv_counts):
     """
     One sample in product mode: validate, gate, prefilter, train on (k-1 -> k), write the model.
 
@@ -565,7 +561,7 @@ def product_step(x, u, y, consts, settings, weights, weights_prior, p_output, me
               and memory[o_cnt + C_FILTERED] >= settle and noise_known):
             out[1] = _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u,
                             settings, weights, weights_prior, p_output, memory, offsets,
-                            phi_prev, watching, out)
+                            phi_prev, watching, out, iv_counts)
             memory[o_cnt + C_TRAINED] += 1.0
         memory[o_cnt + C_PREV_GATED] = 0.0
         # history of filtered regressors for the instruments (ring buffer)
@@ -686,7 +682,7 @@ def model_and_health(w_in, b_in, group, z_op, weights, n_x, n_u, settings, memor
 
 @njit(cache=True)
 def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, settings, weights,
-           weights_prior, p_output, memory, offsets, o_vec, o_vec_ready, out):
+           weights_prior, p_output, memory, offsets, o_vec, o_vec_ready, out, iv_counts):
     """
     Eqs. 12, 15-17 on the filtered pair (k-1 -> k); returns the outcome.
 
@@ -759,8 +755,10 @@ def _train(w_in, b_in, group, z_raw, raw, z_f, y_f, center, half, n_x, n_u, sett
     # the random-walk variance of the output weights (Ljung & Gunnarsson 1990)
     gain, weak = update_covariance(p_mat, phi, zeta, use_iv, settings)
     gain_out, weak_out = update_covariance(p_out, phi, zeta, use_iv, settings)
-    out[8] = (ESTIMATOR_LS if not use_iv else
-              ESTIMATOR_IV_WEAK if weak or weak_out else ESTIMATOR_IV)
+    if use_iv:   # updates by instrumental variables, and those with a weak instrument
+        iv_counts[0] += 1.0
+        if weak or weak_out:
+            iv_counts[1] += 1.0
     drift = settings[S_OUT_DRIFT]
     reset = False
     reset_out = False
