@@ -9,7 +9,7 @@ Evaluation that cannot flatter: seeds, noise realizations, long runs, the two-st
 - :func:`two_state_dynamics`: the identified NG and NP modes and NG gain against the
   linearization of the two-state plant (no heat-sink lag), where the identifier's two-state
   structure can be exact.
-- :func:`noise_level_sweep`: product mode (shipped, and with ``estimator: auto``), RLS and
+- :func:`noise_level_sweep`: product mode (shipped, and with ``estimator: ls``), RLS and
   paper mode on one Figure 3 flight with the sensor-noise bound from 0.05 % to 1 % (Table 1
   has 0.2 % only): how the errors scale with noise a user's sensors may have.
 

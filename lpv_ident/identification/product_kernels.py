@@ -187,6 +187,19 @@ def _times(p_mat, phi):
 
 
 @njit(cache=True)
+def _row_times(phi, p_mat):
+    """Return phi^T p_mat (a row, as a vector) by loops, as :func:`_times`."""
+    n = phi.size
+    result = np.empty(n)
+    for c in range(n):
+        total = 0.0
+        for a in range(n):
+            total += phi[a] * p_mat[a, c]
+        result[c] = total
+    return result
+
+
+@njit(cache=True)
 def update_exponential(p_mat, phi, lam, trace_max):
     """Exponential forgetting in Joseph form, P scaled down to ``trace_max`` when above it."""
     n = phi.size
@@ -241,12 +254,7 @@ def update_iv(p_mat, phi, zeta, lam, trace_max, guard):
     instrument was weak.
     """
     n = phi.size
-    phi_p = np.empty(n)   # phi^T P
-    for c in range(n):
-        total = 0.0
-        for a in range(n):
-            total += phi[a] * p_mat[a, c]
-        phi_p[c] = total
+    phi_p = _row_times(phi, p_mat)
     p_zeta = _times(p_mat, zeta)
     denominator = lam
     ls_denominator = lam

@@ -140,6 +140,15 @@ def replay_all(bags: Sequence[Path], jobs: int, params_file: Optional[str] = Non
         return list(pool.map(replay_bag, *zip(*args)))
 
 
+def _agreement(recorded: bool, compared: int, different: int, unknown: int,
+               absent: str) -> str:
+    """Return 'same/compared' (' +n?' for recorded items with no match), or ``absent``."""
+    if not recorded:
+        return absent
+    text = f'{compared - different}/{compared}'
+    return text + f' +{unknown}?' if unknown else text
+
+
 def report_table(reports: Sequence[BagReport], wall_s: float, jobs: int) -> str:
     """Return the combined report: one row per bag, then the totals."""
     lines = [f'{"bag":>16s} {"samples":>8s} {"rejected":>8s} {"models":>7s} '
@@ -149,13 +158,9 @@ def report_table(reports: Sequence[BagReport], wall_s: float, jobs: int) -> str:
         if r.problem:
             lines.append(f'{r.name:>16s}  FAILED: {r.problem}')
             continue
-        same = f'{r.compared - r.different}/{r.compared}' if r.recorded else 'no models'
-        if r.unmatched:
-            same += f' +{r.unmatched}?'
-        same_errors = (f'{r.errors_compared - r.errors_different}/{r.errors_compared}'
-                       if r.errors_recorded else 'no errors')
-        if r.errors_undecodable:
-            same_errors += f' +{r.errors_undecodable}?'
+        same = _agreement(r.recorded, r.compared, r.different, r.unmatched, 'no models')
+        same_errors = _agreement(r.errors_recorded, r.errors_compared, r.errors_different,
+                                 r.errors_undecodable, 'no errors')
         errors = ' '.join(f'{n} {m:.3f} ({x:.3f})' for n, (m, x) in r.errors_pct.items())
         lines.append(f'{r.name:>16s} {r.samples:8d} {r.rejected:8d} {r.models:7d} '
                      f'{r.forecasts:9d} {r.rate:10,.0f} {same:>13s} {same_errors:>12s}  '
