@@ -17,11 +17,17 @@ p50/p99 of the warm-started OSQP against the baseline run in the same process on
 a cold-started OSQP (fresh setup per sample, no warm start). Targets: MPC max deviation <= 1/2
 of the governor's, zero violations, warm p99 <= 5 ms.
 
+``--oracle`` hands the MPC the simulator's own two-state linearization at hover
+(:func:`lpv_ident.evaluation.dynamics.discrete_plant_model`) instead of the identified models:
+a ceiling check of the controller itself (the identifier still runs, its models unused).
+``--set name=value`` changes an MPCConfig field (e.g. ``state_estimate=filtered``).
+
 Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration 0]
-[--noise] [--mode paper|product]``.
+[--noise] [--mode paper|product] [--oracle] [--set name=value ...]``.
 """
 
 import argparse
+from dataclasses import fields
 from pathlib import Path
 import sys
 import time
@@ -29,6 +35,7 @@ import time
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))   # runs from a checkout, installed or not
 
+from lpv_ident.evaluation.dynamics import discrete_plant_model  # noqa: E402
 from lpv_ident.identification.config import PRODUCT_RANGES  # noqa: E402
 from lpv_ident.identification.mlos_elm import MLOSELM  # noqa: E402
 from lpv_ident.mpc.closed_loop import (identification_flight, identifier_config,  # noqa: E402
@@ -55,6 +62,19 @@ def mode_settings(mode: str) -> dict:
                                        'range_max': PRODUCT_RANGES[1]}
 
 
+def mpc_config(settings) -> MPCConfig:
+    """Return the default MPCConfig with ``name=value`` changes (values typed as the field)."""
+    types = {f.name: type(f.default) for f in fields(MPCConfig)}
+    changes = {}
+    for item in settings:
+        name, _, value = item.partition('=')
+        if name not in types:
+            raise SystemExit(f'--set {item}: unknown MPCConfig field {name!r}')
+        kind = types[name]
+        changes[name] = (value.lower() == 'true') if kind is bool else kind(value)
+    return MPCConfig(**changes)
+
+
 def main() -> None:
     """Run every altitude and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
@@ -63,12 +83,17 @@ def main() -> None:
     parser.add_argument('--noise', action='store_true', help='0.2 %% noise on every sensor')
     parser.add_argument('--mode', choices=('paper', 'product'), default=None,
                         help='identifier mode (default: paper, product with --noise)')
+    parser.add_argument('--oracle', action='store_true',
+                        help="MPC on the simulator's own linearization, not the identified model")
+    parser.add_argument('--set', nargs='*', default=[], metavar='NAME=VALUE',
+                        help='MPCConfig changes')
     args = parser.parse_args()
     mode = args.mode or ('product' if args.noise else 'paper')
-    config = MPCConfig()
+    config = mpc_config(args.set)
     print(f'Figure 3 scenario, MPC N = {config.horizon}, sample {config.sample_period_s:g} s, '
           f'{"0.2 % noise on every sensor" if args.noise else "noise-free"}, identifier '
-          f'{mode} mode')
+          f'{mode} mode{", MPC on the plant linearization (oracle)" if args.oracle else ""}'
+          f'{", " + " ".join(args.set) if args.set else ""}')
     header = ('altitude_m', 'controller', 'np_max_dev_pct', 'np_rms_dev_pct', 'violations',
               'fuel_kg', 'governor_samples', 'qp_p50_ms', 'qp_p99_ms', 'cold_p50_ms',
               'cold_p99_ms')
@@ -80,8 +105,10 @@ def main() -> None:
         identifier = MLOSELM(identifier_config(**mode_settings(mode)))
         k = identification_flight(identifier, altitude, noise=args.noise)
         wall = time.perf_counter()
+        oracle = discrete_plant_model(altitude, 0.0, config.sample_period_s)
         loop = run_loop(altitude, 'mpc', config, args.duration, identifier, k + 10,
-                        cold_baseline=True, noise=args.noise)
+                        cold_baseline=True, noise=args.noise,
+                        corrupt=(lambda i, model: oracle) if args.oracle else None)
         wall = time.perf_counter() - wall
         mpc = loop.figures(config)
         warm_ms, cold_ms = percentiles_ms(loop.solve_time_s), percentiles_ms(

@@ -20,7 +20,7 @@ from typing import NamedTuple, Sequence
 from lpv_ident.engine.linearize import linearize_plant, LinearModel
 from lpv_ident.engine.scenario import Scenario
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
-from lpv_ident.identification.lpv_model import LPVModel
+from lpv_ident.identification.lpv_model import LPVModel, PhysicalLPVModel
 import numpy as np
 
 
@@ -79,6 +79,31 @@ def identified(model: LPVModel, sample_period_s: float) -> Dynamics:
         except np.linalg.LinAlgError:
             gain = float('nan')
     return Dynamics(float(continuous[ng].real), float(continuous[np_index].real), gain)
+
+
+def discrete_plant_model(altitude_m: float, speed_mps: float,
+                         sample_period_s: float) -> PhysicalLPVModel:
+    """
+    Return the two-state plant's linearization as the identifier's physical model.
+
+    The level-flight trim of :func:`plant_linearization` without the heat-sink lag (the
+    two-state plant of the paper's Eq. 2), states in percent, discretized exactly with the
+    fuel flow held over a sample (zero-order hold), and affine terms f, g that make the trim
+    an equilibrium. What a perfect identifier would publish at that trim: the reference of
+    the MPC's ceiling check under noise (bench/bench_mpc.py ``--oracle``).
+    """
+    from scipy.linalg import expm
+    lin = plant_linearization(float(altitude_m), float(speed_mps), False)
+    to_pct = np.diag(lin.C[:2, :2].diagonal())          # rpm -> percent (C's speed rows)
+    n_x = to_pct.shape[0]
+    block = np.zeros((n_x + 1, n_x + 1))
+    block[:n_x, :n_x] = to_pct @ lin.A @ np.linalg.inv(to_pct)
+    block[:n_x, n_x:] = to_pct @ lin.B
+    held = expm(block * sample_period_s)
+    A, B = held[:n_x, :n_x], held[:n_x, n_x:]
+    C, D = lin.C @ np.linalg.inv(to_pct), lin.D
+    x0 = to_pct @ lin.x0
+    return PhysicalLPVModel(A, B, C, D, x0 - A @ x0 - B @ lin.u0, lin.y0 - C @ x0 - D @ lin.u0)
 
 
 def relative_error_pct(value: float, truth: float) -> float:

@@ -9,7 +9,7 @@ alpha(k) held: the "frozen LPV" prediction), and solves one condensed QP in the 
 Prediction (``input_delay_samples`` = d, 1 for the simulator: the command sent after sample k is
 the fuel flow of sample k+1)::
 
-    x(k+1..k+d)  from u(k) = measured wf (already applied)
+    x(k+1..k+d)  from u(k) = the last command (already applied; ``input_source``)
     x(j+1) = A x(j) + B u(j) + f + w_hat        j = k+d .. k+d+N-1
     y(j)   = C x(j) + D u(j) + g + e_hat
     u(k+d+i) = u(k) + sum_{l<=i} du_l
@@ -42,6 +42,7 @@ import time
 from typing import Optional, Union
 
 from lpv_ident.identification.lpv_model import LPVModel, PhysicalLPVModel
+from lpv_ident.identification.state_observer import StateObserver
 from lpv_ident.utils.params_file import load_ros_parameters
 from lpv_ident.utils.validation import as_array, as_int, as_scalar, check_keys, InputError
 import numpy as np
@@ -56,6 +57,12 @@ OUTPUT_NAMES = ('ng_pct', 'np_pct', 'p3_kpa', 't44_k')
 SOFT_OUTPUTS = (('ng_pct', 0, 'ng_max_pct'), ('p3_kpa', 2, 'p3_max_kpa'),
                 ('t44_k', 3, 't44_max_k'))
 NP_ROW = 1
+#: Where the controller takes the fuel flow being applied (``input_source``): its own last
+#: command, or the measured fuel flow.
+INPUT_SOURCES = ('command', 'measured')
+#: Where it takes the present state (``state_estimate``): the measured ng and np, or a Kalman
+#: filter on the model (:class:`~lpv_ident.identification.state_observer.StateObserver`).
+STATE_ESTIMATES = ('measured', 'filtered')
 GPS_PER_KGPS = 1000.0
 STATUSES = ('ok', 'no_model', 'model_timeout', 'invalid_model', 'untrusted_model',
             'non_finite_model', 'unstable_model', 'implausible_gain', 'qp_failed', 'released')
@@ -103,9 +110,15 @@ class MPCConfig:
     eps_rel: float = 1.0e-3
     osqp_rho: float = 0.1
     max_iter: int = 4000
+    input_source: str = 'command'
+    state_estimate: str = 'measured'
 
     def __post_init__(self):
         """Validate every field, naming the value and its allowed range."""
+        for name, allowed in (('input_source', INPUT_SOURCES),
+                              ('state_estimate', STATE_ESTIMATES)):
+            if getattr(self, name) not in allowed:
+                raise InputError(f'{name} must be one of {allowed}, got {getattr(self, name)!r}')
         for name, low, high in (('horizon', 2, 200), ('input_delay_samples', 0, 1),
                                 ('max_iter', 10, 100000)):
             as_scalar(name, as_int(name, getattr(self, name)), low, high)
@@ -282,7 +295,8 @@ class LTVMPC:
     State (inspectable): ``model`` and ``model_t_s`` (latest accepted model and its time),
     ``w_hat`` / ``e_hat`` (filtered state / output disturbance), ``u_safe`` (last safe
     command, kg/s), ``fallback_since_s`` (start of the current fallback, None when solving),
-    ``counts`` (steps per status) and the last QP solution ``z``.
+    ``counts`` (steps per status), the last QP solution ``z``, ``command_kgps`` (the last
+    command sent) and ``observer`` (the state filter with ``state_estimate`` 'filtered').
     """
 
     def __init__(self, config: MPCConfig = MPCConfig(), warm_start: bool = True):
@@ -299,6 +313,11 @@ class LTVMPC:
         self.counts = dict.fromkeys(STATUSES, 0)
         self.z: Optional[np.ndarray] = None
         self._prev = None          # (x, u) of the previous step
+        #: The last command sent (None before the first and once released).
+        self.command_kgps: Optional[float] = None
+        self.observer = (StateObserver(len(STATE_NAMES), len(INPUT_NAMES),
+                                       len(OUTPUT_NAMES) - len(STATE_NAMES))
+                         if config.state_estimate == 'filtered' else None)
         self._solver = None
         n = config.horizon
         self._S = np.tril(np.ones((n, n)))     # u_i = u0 + sum_{l<=i} du_l
@@ -452,20 +471,33 @@ class LTVMPC:
         ``x`` = [ng_pct, np_pct], ``y`` = [ng_pct, np_pct, p3_kpa, t44_k] and ``u_meas`` the
         fuel flow of that sample (the input being applied). Returns the command or a fallback.
         """
+        result = self._step(t_s, x, y, u_meas)
+        self.command_kgps = result.command_kgps
+        return result
+
+    def _step(self, t_s: float, x, y, u_meas: float) -> MPCResult:
         cfg = self.config
         t_s = as_scalar('t_s', t_s)
         x = as_array('x', x, len(STATE_NAMES))
         y = as_array('y', y, len(OUTPUT_NAMES))
         u0 = as_scalar('u_meas', u_meas, 0.0, 0.2)
+        if cfg.input_source == 'command' and self.command_kgps is not None:
+            u0 = self.command_kgps        # what is being applied, without the sensor's noise
         if self.u_safe is None:
             self.u_safe = u0
-        prev, self._prev = self._prev, (x.copy(), u0)
         status, detail = self.model_status
         model = self.model
         if model is not None and t_s - self.model_t_s > cfg.model_timeout_s:
             status, detail = 'model_timeout', (f'latest model is {t_s - self.model_t_s:.3f} s '
                                                f'old > {cfg.model_timeout_s:g} s')
             model = None
+        if self.observer is not None:
+            if model is None:
+                self.observer.reset()          # restart from the measurement with a model
+            else:
+                x = self.observer.update(model, x, [u0], y[len(STATE_NAMES):])
+                y = np.concatenate((x, y[len(STATE_NAMES):]))
+        prev, self._prev = self._prev, (x.copy(), u0)
         if model is None:
             return self._fallback(t_s, status, detail)
         # Disturbance estimates (offset-free MPC): one-step state residual, output residual.

@@ -16,6 +16,7 @@ from lpv_ident.engine.simulator import INTEGRATORS, MODES as SIMULATOR_MODES
 from lpv_ident.identification.config import (BACKENDS, ESTIMATORS, FORGETTING_METHODS,
                                              LINEARIZATIONS, MODES as IDENTIFIER_MODES,
                                              PLACEMENTS)
+from lpv_ident.mpc.ltv_mpc import INPUT_SOURCES, STATE_ESTIMATES
 from lpv_ident.ros.parameters import FieldDoc
 
 #: lpv_ident.identification.config.IdentifierConfig
@@ -218,4 +219,11 @@ MPC_FIELDS = {
     'eps_rel': FieldDoc('OSQP relative tolerance.', above=0.0, high=1e12),
     'osqp_rho': FieldDoc('OSQP ADMM step size.', above=0.0, high=1e12),
     'max_iter': FieldDoc('OSQP iteration limit.', low=10, high=100000),
+    'input_source': FieldDoc("Fuel flow being applied: 'command' (the controller's own last "
+                             "command; the measured one after a release) or 'measured' (the "
+                             'fuel-flow sensor, whose noise then enters every command).',
+                             choices=INPUT_SOURCES),
+    'state_estimate': FieldDoc("Start of the prediction: 'measured' ng, np or 'filtered' (a "
+                               'Kalman filter of the state on the model, for noisy sensors).',
+                               choices=STATE_ESTIMATES),
 }

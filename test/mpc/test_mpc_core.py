@@ -239,6 +239,8 @@ def test_plausibility_reports_the_radius():
     ({'max_spectral_radius': 0.1}, 'max_spectral_radius'),
     ({'check_gain_signs': 'yes'}, 'check_gain_signs'),
     ({'terminal_weight': 0.5}, 'terminal_weight'),
+    ({'input_source': 'sensor'}, 'input_source must be one of'),
+    ({'state_estimate': 'kalman'}, 'state_estimate must be one of'),
 ])
 def test_config_rejects_bad_values(changes, match):
     with pytest.raises(InputError, match=match):
@@ -285,9 +287,76 @@ def test_disturbance_estimate_makes_the_prediction_offset_free():
     """A constant unmodelled np drift: after two samples the estimate equals it."""
     mpc = controller()
     drift = 0.01                                   # % per sample the model does not know
-    x = X0.copy()
+    x, u = X0.copy(), U0
     for k in range(3):
-        mpc.step(0.02 * k, x, np.concatenate([x, Y0[2:]]), U0)
-        x, _ = plant().step(x, [U0])
-        x = x + [0.0, drift]
+        command = mpc.step(0.02 * k, x, np.concatenate([x, Y0[2:]]), u).command_kgps
+        x, _ = plant().step(x, [u])                # sample k's fuel; the command is k+1's
+        x, u = x + [0.0, drift], command
     np.testing.assert_allclose(mpc.w_hat, [0.0, drift], atol=1e-12)
+
+
+def noisy_loop(steps: int = 600, seed: int = 7, fuel_noise: bool = True, **changes):
+    """
+    Close the loop on :func:`plant` with 0.2 % noise on every measurement.
+
+    The fuel flow's reading is noisy after the first sample too, unless ``fuel_noise`` is
+    False (the same draws either way). The model is offered every sample, as the identifier does; a load step of -0.3 % np at
+    sample 100 (what the model does not know). Returns (controller, true np, commands, the
+    np each prediction started from).
+    """
+    mpc = controller(**{'r_du': 10.0, **changes})
+    rng = np.random.default_rng(seed)
+    model = plant()
+    x, u = X0.copy(), U0
+    nps, commands, starts = [], [], []
+    for k in range(steps):
+        y = model.step(x, [u])[1]
+        noise = 0.002 * rng.standard_normal(5)
+        mpc.set_model(model, 0.02 * k)
+        result = mpc.step(0.02 * k, x * (1 + noise[:2]), y * (1 + noise[:4]),
+                          u * (1 + noise[4] * (fuel_noise and k > 0)))
+        nps.append(x[1])
+        commands.append(result.command_kgps)
+        starts.append(mpc._prev[0][1])
+        x = model.step(x, [u])[0] + ([0.0, -0.3 * (1 - 0.99)] if k >= 100 else 0.0)
+        u = result.command_kgps
+    return mpc, np.array(nps), np.array(commands), np.array(starts)
+
+
+def test_the_applied_fuel_is_the_last_command_not_the_noisy_sensor():
+    """With input_source 'command' the fuel sensor's noise does not reach the commands."""
+    _, _, commands, _ = noisy_loop()
+    _, _, clean, _ = noisy_loop(fuel_noise=False)
+    np.testing.assert_array_equal(commands, clean)
+    # A light move weight drives the moves to the rate limit; the limit holds on what is
+    # sent only when the increments start from the command (not from the noisy reading).
+    limit = MPCConfig().du_max_gps / GPS_PER_KGPS * (1 + 1e-9)
+    _, _, fast, _ = noisy_loop(r_du=1e-3)
+    _, _, fast_measured, _ = noisy_loop(r_du=1e-3, input_source='measured')
+    assert np.max(np.abs(np.diff(fast))) <= limit
+    assert np.sum(np.abs(np.diff(fast_measured)) > limit) > 50
+
+
+def test_the_applied_fuel_is_measured_again_after_a_release():
+    mpc = controller(release_after_s=0.0)
+    assert mpc.step(0.0, X0, Y0, U0).status == 'ok'
+    mpc.reject_model('gone')
+    assert mpc.step(0.02, X0, Y0, U0).command_kgps is None     # released
+    assert mpc.command_kgps is None
+    mpc.set_model(plant(), 0.04)
+    mpc.step(0.04, X0, Y0, 0.06)
+    assert mpc._prev[1] == 0.06          # the measured fuel: the controller sent nothing
+
+
+def test_filtered_state_estimate_under_noise():
+    """The Kalman filter on the model: the prediction starts nearer the true np, moves less."""
+    _, true_np, measured_cmd, measured_start = noisy_loop()
+    mpc, true_np_f, filtered_cmd, filtered_start = noisy_loop(state_estimate='filtered')
+    assert mpc.observer is not None and mpc.observer.n_updates == true_np_f.size
+    error_m = np.sqrt(np.mean((measured_start - true_np)[200:] ** 2))
+    error_f = np.sqrt(np.mean((filtered_start - true_np_f)[200:] ** 2))
+    assert error_m > 0.15                                  # ~ the 0.2-point noise of np
+    assert error_f < 0.5 * error_m
+    assert np.std(np.diff(filtered_cmd)) < 0.5 * np.std(np.diff(measured_cmd))
+    # ... and still rejects the load step: np back within 0.1 points of 100 %
+    assert abs(np.mean(true_np_f[-100:]) - 100.0) < 0.1
