@@ -300,9 +300,9 @@ def noisy_loop(steps: int = 600, seed: int = 7, fuel_noise: bool = True, **chang
     Close the loop on :func:`plant` with 0.2 % noise on every measurement.
 
     The fuel flow's reading is noisy after the first sample too, unless ``fuel_noise`` is
-    False (the same draws either way). The model is offered every sample, as the identifier does; a load step of -0.3 % np at
-    sample 100 (what the model does not know). Returns (controller, true np, commands, the
-    np each prediction started from).
+    False (the same draws either way). The model is offered every sample, as the identifier
+    does; a load step of -0.3 % np at sample 100 (what the model does not know). Returns
+    (controller, true np, commands, the np each prediction started from).
     """
     mpc = controller(**{'r_du': 10.0, **changes})
     rng = np.random.default_rng(seed)
