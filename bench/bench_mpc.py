@@ -20,7 +20,9 @@ of the governor's, zero violations, warm p99 <= 5 ms.
 ``--oracle`` hands the MPC the simulator's own two-state linearization at hover
 (:func:`lpv_ident.evaluation.dynamics.discrete_plant_model`) instead of the identified models:
 a ceiling check of the controller itself (the identifier still runs, its models unused).
-``--set name=value`` changes an MPCConfig field (e.g. ``state_estimate=filtered``).
+``--set name=value`` changes an MPCConfig field (e.g. ``state_estimate=filtered``). A third
+row flies the governor without its load-demand feed-forward (``GovernorConfig(
+load_feed_forward=False)``, feedback only, as the MPC is).
 
 Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration 0]
 [--noise] [--mode paper|product] [--oracle] [--set name=value ...]``.
@@ -35,6 +37,7 @@ import time
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))   # runs from a checkout, installed or not
 
+from lpv_ident.engine.governor import GovernorConfig  # noqa: E402
 from lpv_ident.evaluation.dynamics import discrete_plant_model  # noqa: E402
 from lpv_ident.identification.config import PRODUCT_RANGES  # noqa: E402
 from lpv_ident.identification.mlos_elm import MLOSELM  # noqa: E402
@@ -102,6 +105,9 @@ def main() -> None:
     for altitude in args.altitudes:
         governor = run_loop(altitude, 'governor', config, args.duration,
                             noise=args.noise).figures(config)
+        feedback_only = run_loop(altitude, 'governor', config, args.duration, noise=args.noise,
+                                 governor_config=GovernorConfig(load_feed_forward=False)
+                                 ).figures(config)
         identifier = MLOSELM(identifier_config(**mode_settings(mode)))
         k = identification_flight(identifier, altitude, noise=args.noise)
         wall = time.perf_counter()
@@ -114,6 +120,8 @@ def main() -> None:
         warm_ms, cold_ms = percentiles_ms(loop.solve_time_s), percentiles_ms(
             loop.cold_solve_time_s)
         for name, fig, qp, cold in (('governor', governor, ('-', '-'), ('-', '-')),
+                                    ('governor, no feed-forward', feedback_only, ('-', '-'),
+                                     ('-', '-')),
                                     ('mpc', mpc, warm_ms, cold_ms)):
             violations = sum(fig[key] for key in fig if key.endswith('violations'))
             cells = (f'{altitude:g}', name, f"{fig['np_max_dev_pct']:.4f}",
@@ -127,8 +135,10 @@ def main() -> None:
             f'{altitude:g} m: max-deviation ratio MPC/governor {ratio:.3f} (target <= '
             f'{TARGET_RATIO}), rms ratio {mpc["np_rms_dev_pct"] / governor["np_rms_dev_pct"]:.3f}'
             f', violations {violations or 0}, warm p99 {warm_ms[1]:.3f} ms (target <= '
-            f'{TARGET_P99_MS:g}), cold/warm p50 {cold_ms[0] / warm_ms[0]:.2f}x, p99 '
-            f'{cold_ms[1] / warm_ms[1]:.2f}x, statuses {loop.status_counts}, '
+            f'{TARGET_P99_MS:g}), against the governor without its load-demand feed-forward '
+            f'{mpc["np_max_dev_pct"] / feedback_only["np_max_dev_pct"]:.3f}, cold/warm p50 '
+            f'{cold_ms[0] / warm_ms[0]:.2f}x, p99 {cold_ms[1] / warm_ms[1]:.2f}x, statuses '
+            f'{loop.status_counts}, '
             f'closed loop {wall:.1f} s wall')
     print()
     print('\n'.join(verdicts))

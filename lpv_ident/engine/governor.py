@@ -17,6 +17,8 @@ lbm/hr; SI at the boundary):
    demands at 100 % NP (what the collective sets, independent of the instantaneous NP), through
    a table of engine trims in corrected form (NG/sqrt(theta2) and Wf/Ps3 versus
    P/(delta2 sqrt(theta2)), :func:`build_feed_forward`); cached while the demand is unchanged.
+   ``load_feed_forward`` False holds the demand at its value of :meth:`NpGovernor.initialize`
+   (a feedback-only governor, for comparison; not the T700).
 4. HMU gas-generator loop (Fig. C9): WFPDM = WFQPS3 + KNDRP (NG_demand - NG), droop slope
    KNDRP = 0.25 lbm in^2/(lbf hr %) (Table C.1).
 5. Limit selector (Fig. C18): HMUSEL = max(WFPDC, min(WFPAC, max(WFIDM, WFPDM))) with the
@@ -75,6 +77,9 @@ class GovernorConfig:
     np_sensor_s: float = 0.010           # CTPL, Table C.1
     ng_sensor_s: float = 0.025           # CNTL, Table C.1
     ps3_sensor_s: float = 0.010          # CTPS3, Table C.1
+    # False: the load demand of step 3 is held at its value when the governor was initialized
+    # (a feedback-only governor: a comparison case for controllers that see no collective).
+    load_feed_forward: bool = True
 
     def __post_init__(self):
         """Validate every constant."""
@@ -85,8 +90,11 @@ class GovernorConfig:
             raise InputError(f'integrator_limits_pct must be (low < 0, high > 0), got '
                              f'{self.integrator_limits_pct}')
         for f in fields(self):
-            if f.name not in ('integrator_limits_pct', 'bwfp'):
+            if f.name not in ('integrator_limits_pct', 'bwfp', 'load_feed_forward'):
                 as_scalar(f.name, getattr(self, f.name), 0.0, 1e4)
+        if not isinstance(self.load_feed_forward, bool):
+            raise InputError(f'load_feed_forward must be true or false, got '
+                             f'{self.load_feed_forward!r}')
         as_scalar('bwfp', self.bwfp, -100.0, 100.0)
         if self.wfpdcl > self.wfpdch or self.wfmin_lbmph > self.wfmax_lbmph:
             raise InputError('need wfpdcl <= wfpdch and wfmin_lbmph <= wfmax_lbmph')
@@ -229,6 +237,7 @@ class NpGovernor:
         self.delay_line: List[float] = []
         self.limit = 'none'       # which selector branch set the fuel flow
         self.wfps3_demand = 0.0
+        self._held_load_kw = 0.0  # the load demand of initialize (load_feed_forward False)
         self.initialized = False
         self._dt_s = self._t2_k = None
         cfg = config
@@ -271,6 +280,7 @@ class NpGovernor:
         self.wf_valve_lbmph = wf_lbmph
         n_delay = int(round(cfg.transport_delay_s / dt_s))
         self.delay_line = [wf_lbmph] * n_delay
+        self._held_load_kw = load_kw
         ng_ff, wfps3_ff = self.feed_forward(load_kw, theta2, delta2)
         ng_demand = ng_pct + (wf_lbmph / self.ps3_f - wfps3_ff) / cfg.kndrp
         trim = ng_demand - ng_ff - self._t45_trim(t45_k) - cfg.kp_ng_per_np * error
@@ -307,7 +317,8 @@ class NpGovernor:
         e_lead = self._lead_ratio * error + (1.0 - self._lead_ratio) * self.e_lag
         candidate = self.integral + cfg.ki_ng_per_np_s * error * dt_s
         # 3.-4. feed-forward and HMU droop loop
-        ng_ff, wfps3_ff = self.feed_forward(load_kw, theta2, delta2)
+        demand_kw = load_kw if cfg.load_feed_forward else self._held_load_kw
+        ng_ff, wfps3_ff = self.feed_forward(demand_kw, theta2, delta2)
         t45_trim = -cfg.k_t45 * (t45_k - cfg.t45_limit_k) if t45_k > cfg.t45_limit_k else 0.0
         ng_demand = ng_ff + cfg.kp_ng_per_np * e_lead + candidate + t45_trim
         wfpdm = wfps3_ff + cfg.kndrp * (ng_demand - ng)

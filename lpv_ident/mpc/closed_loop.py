@@ -20,6 +20,7 @@ samples.
 from dataclasses import dataclass, field
 from typing import Dict, Optional
 
+from lpv_ident.engine.governor import GovernorConfig
 from lpv_ident.engine.scenario import Scenario
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
 from lpv_ident.identification.config import IdentifierConfig, PAPER_RANGES
@@ -117,7 +118,7 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
              mpc_config: MPCConfig = MPCConfig(), duration_s: float = 0.0,
              identifier: Optional[MLOSELM] = None, k0: int = 0, scenario: str = 'figure3',
              corrupt=None, cold_baseline: bool = False, noise: bool = False,
-             seed: int = 0) -> LoopResult:
+             seed: int = 0, governor_config: GovernorConfig = GovernorConfig()) -> LoopResult:
     """
     Fly ``scenario`` at ``altitude_m`` under the governor or the MPC; return the traces.
 
@@ -127,12 +128,13 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
     ``cold_baseline`` runs a second, cold-started controller on the same inputs (its commands
     unused) and records its solve times: the same QPs solved without warm start. ``noise``
     puts 0.2 % measurement noise (seed ``seed``) on everything the identifier, the MPC and the
-    governor see; the traces and figures stay the true values.
+    governor see; the traces and figures stay the true values. ``governor_config`` is the
+    simulator's governor (e.g. without its load-demand feed-forward).
     """
     sim_cfg = SimulatorConfig(altitude_m=altitude_m, scenario=scenario,
                               mode='governor' if controller == 'governor' else 'external',
                               noise=bool(noise), governor_noise=bool(noise), seed=int(seed))
-    sim = EngineSimulator(sim_cfg)
+    sim = EngineSimulator(sim_cfg, governor_config=governor_config)
     duration = duration_s or (sim.scenario.end_s - sim.t_s)
     n = int(round(duration / sim_cfg.sample_period_s))
     mpc = LTVMPC(mpc_config) if controller == 'mpc' else None

@@ -132,3 +132,16 @@ def test_feed_forward_from_engine_trims():
 def test_bad_inputs(call, match):
     with pytest.raises(InputError, match=match):
         call()
+
+
+def test_without_load_feed_forward_a_load_change_waits_for_np():
+    """The load demand moves the fuel at once with feed-forward; held without it."""
+    with_ff = run(make(), 50, load_kw=1000.0)
+    held = make(GovernorConfig(load_feed_forward=False))
+    without = run(held, 50, load_kw=1000.0)
+    assert with_ff[-1] > 0.055 * 1.05                  # more demand, more fuel, np unchanged
+    np.testing.assert_allclose(without, 0.055, rtol=1e-12)   # np at its reference: no change
+    # ... until np sags: then the feedback path acts as with feed-forward
+    assert run(held, 50, np_pct=99.0, load_kw=1000.0)[-1] > 0.055
+    with pytest.raises(InputError, match='load_feed_forward must be true or false'):
+        GovernorConfig(load_feed_forward=1)
