@@ -31,6 +31,7 @@
     osqp_rho: 0.1
     max_iter: 4000
     input_source: command          # fuel flow being applied: own last command, or 'measured'
+    input_mismatch_pct: 2.0        #   unless the measured one is further off than this, %
     state_estimate: measured       # prediction start: 'measured' ng, np or 'filtered' (noisy)
     # --- node ---
     diagnostics_period_s: 1.0      # period of the diagnostics message, s

@@ -80,7 +80,13 @@ class MPCConfig:
     positive), ``use_model_health`` (a model the identifier marks as not valid, product
     mode's health word, is refused as 'untrusted_model'), ``model_timeout_s`` (older model =
     fallback), ``release_after_s`` (fallback duration after which no command is given any
-    more).
+    more). Noisy sensors: ``input_source`` 'command' (default) takes the fuel flow being
+    applied as the controller's own last command, not the measured one (whose noise would
+    otherwise pass into every command and its rate), as long as the two agree within
+    ``input_mismatch_pct`` percent of the command (otherwise the plant is not following the
+    commands and the measured value is used, counted in ``LTVMPC.n_input_mismatches``);
+    ``state_estimate`` 'filtered' starts the prediction from a Kalman filter of the state on
+    the model instead of the measured ng, np.
     """
 
     horizon: int = 20
@@ -111,6 +117,7 @@ class MPCConfig:
     osqp_rho: float = 0.1
     max_iter: int = 4000
     input_source: str = 'command'
+    input_mismatch_pct: float = 2.0
     state_estimate: str = 'measured'
 
     def __post_init__(self):
@@ -141,6 +148,7 @@ class MPCConfig:
         as_scalar('max_spectral_radius', self.max_spectral_radius, 0.5, 2.0)
         as_scalar('model_timeout_s', self.model_timeout_s, 0.0, 1e6, low_inclusive=False)
         as_scalar('release_after_s', self.release_after_s, 0.0, 1e6)
+        as_scalar('input_mismatch_pct', self.input_mismatch_pct, 0.0, 100.0)
         for name in ('check_gain_signs', 'use_model_health'):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f'{name} must be true or false, got {getattr(self, name)!r}')
@@ -296,7 +304,8 @@ class LTVMPC:
     ``w_hat`` / ``e_hat`` (filtered state / output disturbance), ``u_safe`` (last safe
     command, kg/s), ``fallback_since_s`` (start of the current fallback, None when solving),
     ``counts`` (steps per status), the last QP solution ``z``, ``command_kgps`` (the last
-    command sent) and ``observer`` (the state filter with ``state_estimate`` 'filtered').
+    command sent), ``n_input_mismatches`` and ``observer`` (the state filter with
+    ``state_estimate`` 'filtered').
     """
 
     def __init__(self, config: MPCConfig = MPCConfig(), warm_start: bool = True):
@@ -313,8 +322,10 @@ class LTVMPC:
         self.counts = dict.fromkeys(STATUSES, 0)
         self.z: Optional[np.ndarray] = None
         self._prev = None          # (x, u) of the previous step
-        #: The last command sent (None before the first and once released).
+        #: The last command sent (None before the first and once released), and the samples
+        #: whose measured fuel flow was used instead because it differed from it.
         self.command_kgps: Optional[float] = None
+        self.n_input_mismatches = 0
         self.observer = (StateObserver(len(STATE_NAMES), len(INPUT_NAMES),
                                        len(OUTPUT_NAMES) - len(STATE_NAMES))
                          if config.state_estimate == 'filtered' else None)
@@ -482,7 +493,12 @@ class LTVMPC:
         y = as_array('y', y, len(OUTPUT_NAMES))
         u0 = as_scalar('u_meas', u_meas, 0.0, 0.2)
         if cfg.input_source == 'command' and self.command_kgps is not None:
-            u0 = self.command_kgps        # what is being applied, without the sensor's noise
+            # What is being applied, without the sensor's noise; unless the plant is not
+            # following the commands (its governor took over, a command was lost or late).
+            if abs(u0 - self.command_kgps) <= 0.01 * cfg.input_mismatch_pct * self.command_kgps:
+                u0 = self.command_kgps
+            else:
+                self.n_input_mismatches += 1
         if self.u_safe is None:
             self.u_safe = u0
         status, detail = self.model_status

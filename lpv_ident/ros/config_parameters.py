@@ -223,6 +223,10 @@ MPC_FIELDS = {
                              "command; the measured one after a release) or 'measured' (the "
                              'fuel-flow sensor, whose noise then enters every command).',
                              choices=INPUT_SOURCES),
+    'input_mismatch_pct': FieldDoc("input_source 'command': a measured fuel flow further than "
+                                   'this from the last command (percent of it) is used instead '
+                                   '(the plant is not following the commands).', low=0.0,
+                                   high=100.0),
     'state_estimate': FieldDoc("Start of the prediction: 'measured' ng, np or 'filtered' (a "
                                'Kalman filter of the state on the model, for noisy sensors).',
                                choices=STATE_ESTIMATES),

@@ -360,3 +360,16 @@ def test_filtered_state_estimate_under_noise():
     assert np.std(np.diff(filtered_cmd)) < 0.5 * np.std(np.diff(measured_cmd))
     # ... and still rejects the load step: np back within 0.1 points of 100 %
     assert abs(np.mean(true_np_f[-100:]) - 100.0) < 0.1
+
+
+def test_a_plant_that_does_not_follow_the_commands_is_measured():
+    """A measured fuel flow beyond input_mismatch_pct of the command is taken (and counted)."""
+    mpc = controller()
+    command = mpc.step(0.0, X0, Y0, U0).command_kgps
+    mpc.step(0.02, X0, Y0, command * 1.015)          # within 2 %: sensor noise, the command
+    assert mpc._prev[1] == command and mpc.n_input_mismatches == 0
+    command = mpc.command_kgps
+    mpc.step(0.04, X0, Y0, command * 1.1)            # 10 % off: the governor has the plant
+    assert mpc._prev[1] == command * 1.1 and mpc.n_input_mismatches == 1
+    with pytest.raises(InputError, match='input_mismatch_pct'):
+        MPCConfig(input_mismatch_pct=-1.0)

@@ -147,6 +147,7 @@ class MPCControllerNode(Node):
                   'samples': self.n_samples, 'models': self.n_models,
                   'model_k': self.model_k, 'commands_published': self.n_commands,
                   'bad_samples': self.n_bad_samples, 'last_error': self.last_error,
+                  'input_mismatches': mpc.n_input_mismatches,
                   'qp_p50_ms': f'{np.percentile(timed, 50) * 1e3:.3f}' if timed.size else '',
                   'qp_p99_ms': f'{np.percentile(timed, 99) * 1e3:.3f}' if timed.size else ''}
         values.update({f'count.{name}': count for name, count in mpc.counts.items()})
