@@ -339,6 +339,11 @@ class LTVMPC:
                           'polishing': False, 'verbose': False, 'warm_starting': warm_start,
                           'check_termination': 10}
 
+    @property
+    def last_start(self) -> Optional[tuple]:
+        """(x, u) of the last step: the state it started from, and the fuel flow taken, kg/s."""
+        return None if self._prev is None else (self._prev[0].copy(), self._prev[1])
+
     # ------------------------------------------------------------------ model
     def set_model(self, model: Union[LPVModel, PhysicalLPVModel], t_s: float) -> str:
         """

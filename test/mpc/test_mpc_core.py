@@ -317,7 +317,7 @@ def noisy_loop(steps: int = 600, seed: int = 7, fuel_noise: bool = True, **chang
                           u * (1 + noise[4] * (fuel_noise and k > 0)))
         nps.append(x[1])
         commands.append(result.command_kgps)
-        starts.append(mpc._prev[0][1])
+        starts.append(mpc.last_start[0][1])
         x = model.step(x, [u])[0] + ([0.0, -0.3 * (1 - 0.99)] if k >= 100 else 0.0)
         u = result.command_kgps
     return mpc, np.array(nps), np.array(commands), np.array(starts)
@@ -345,7 +345,7 @@ def test_the_applied_fuel_is_measured_again_after_a_release():
     assert mpc.command_kgps is None
     mpc.set_model(plant(), 0.04)
     mpc.step(0.04, X0, Y0, 0.06)
-    assert mpc._prev[1] == 0.06          # the measured fuel: the controller sent nothing
+    assert mpc.last_start[1] == 0.06          # the measured fuel: the controller sent nothing
 
 
 def test_filtered_state_estimate_under_noise():
@@ -367,9 +367,9 @@ def test_a_plant_that_does_not_follow_the_commands_is_measured():
     mpc = controller()
     command = mpc.step(0.0, X0, Y0, U0).command_kgps
     mpc.step(0.02, X0, Y0, command * 1.015)          # within 2 %: sensor noise, the command
-    assert mpc._prev[1] == command and mpc.n_input_mismatches == 0
+    assert mpc.last_start[1] == command and mpc.n_input_mismatches == 0
     command = mpc.command_kgps
     mpc.step(0.04, X0, Y0, command * 1.1)            # 10 % off: the governor has the plant
-    assert mpc._prev[1] == command * 1.1 and mpc.n_input_mismatches == 1
+    assert mpc.last_start[1] == command * 1.1 and mpc.n_input_mismatches == 1
     with pytest.raises(InputError, match='input_mismatch_pct'):
         MPCConfig(input_mismatch_pct=-1.0)
