@@ -12,6 +12,7 @@ import importlib.util
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
+from lpv_ident.evaluation.dynamics import discrete_plant_model
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.mpc.closed_loop import identification_flight, identifier_config, run_loop
 from lpv_ident.mpc.ltv_mpc import MPCConfig
@@ -68,6 +69,27 @@ def test_closed_loop_holds_np_better_than_the_governor(scenario, trained):
     assert fig['np_rms_dev_pct'] < 0.5 * gov['np_rms_dev_pct']
     assert all(fig[key] == 0 for key in fig if key.endswith('violations'))
     np.testing.assert_allclose(fig['fuel_kg'], gov['fuel_kg'], rtol=0.01)
+
+
+def test_under_noise_the_rate_limit_holds_on_what_is_sent(scenario, trained):
+    """
+    0.2 % noise on every sensor, the MPC on the plant's own linearization (bench --oracle).
+
+    With the measured fuel flow as the base of its moves the sensor's noise comes on top of
+    moves at the rate limit; with its own last command (the default) the limit holds.
+    """
+    oracle = discrete_plant_model(0.0, 20.0, MPCConfig().sample_period_s)
+    violations = {}
+    for source in ('command', 'measured'):
+        config = MPCConfig(input_source=source)
+        identifier, k0 = trained()
+        loop = run_loop(0.0, 'mpc', config, 0.0, identifier, k0, scenario=scenario,
+                        noise=True, corrupt=lambda i, model: oracle)
+        fig = loop.figures(config)
+        assert fig['governor_samples'] == 0
+        violations[source] = fig['wf_rate_violations']
+    assert violations['command'] == 0
+    assert violations['measured'] > 30          # of 600 samples
 
 
 def test_tight_t44_limit_binds_and_holds(scenario, trained):
