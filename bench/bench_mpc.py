@@ -29,7 +29,6 @@ Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration
 """
 
 import argparse
-from dataclasses import fields
 from pathlib import Path
 import sys
 import time
@@ -39,6 +38,7 @@ sys.path.insert(0, str(REPO))   # runs from a checkout, installed or not
 
 from lpv_ident.engine.governor import GovernorConfig  # noqa: E402
 from lpv_ident.evaluation.dynamics import discrete_plant_model  # noqa: E402
+from lpv_ident.evaluation.tuning import parse_changes  # noqa: E402
 from lpv_ident.identification.config import PRODUCT_RANGES  # noqa: E402
 from lpv_ident.identification.mlos_elm import MLOSELM  # noqa: E402
 from lpv_ident.mpc.closed_loop import (identification_flight, identifier_config,  # noqa: E402
@@ -65,19 +65,6 @@ def mode_settings(mode: str) -> dict:
                                        'range_max': PRODUCT_RANGES[1]}
 
 
-def mpc_config(settings) -> MPCConfig:
-    """Return the default MPCConfig with ``name=value`` changes (values typed as the field)."""
-    types = {f.name: type(f.default) for f in fields(MPCConfig)}
-    changes = {}
-    for item in settings:
-        name, _, value = item.partition('=')
-        if name not in types:
-            raise SystemExit(f'--set {item}: unknown MPCConfig field {name!r}')
-        kind = types[name]
-        changes[name] = (value.lower() == 'true') if kind is bool else kind(value)
-    return MPCConfig(**changes)
-
-
 def main() -> None:
     """Run every altitude and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
@@ -92,7 +79,7 @@ def main() -> None:
                         help='MPCConfig changes')
     args = parser.parse_args()
     mode = args.mode or ('product' if args.noise else 'paper')
-    config = mpc_config(args.set)
+    config = MPCConfig.from_dict(parse_changes(args.set))   # unknown names refused
     print(f'Figure 3 scenario, MPC N = {config.horizon}, sample {config.sample_period_s:g} s, '
           f'{"0.2 % noise on every sensor" if args.noise else "noise-free"}, identifier '
           f'{mode} mode{", MPC on the plant linearization (oracle)" if args.oracle else ""}'
@@ -111,10 +98,11 @@ def main() -> None:
         identifier = MLOSELM(identifier_config(**mode_settings(mode)))
         k = identification_flight(identifier, altitude, noise=args.noise)
         wall = time.perf_counter()
-        oracle = discrete_plant_model(altitude, 0.0, config.sample_period_s)
+        oracle = (discrete_plant_model(altitude, 0.0, config.sample_period_s) if args.oracle
+                  else None)
         loop = run_loop(altitude, 'mpc', config, args.duration, identifier, k + 10,
                         cold_baseline=True, noise=args.noise,
-                        corrupt=(lambda i, model: oracle) if args.oracle else None)
+                        corrupt=None if oracle is None else (lambda i, model: oracle))
         wall = time.perf_counter() - wall
         mpc = loop.figures(config)
         warm_ms, cold_ms = percentiles_ms(loop.solve_time_s), percentiles_ms(

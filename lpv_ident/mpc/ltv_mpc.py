@@ -516,8 +516,9 @@ class LTVMPC:
             if model is None:
                 self.observer.reset()          # restart from the measurement with a model
             else:
-                x = self.observer.update(model, x, [u0], y[len(STATE_NAMES):])
-                y = np.concatenate((x, y[len(STATE_NAMES):]))
+                outputs = y[len(STATE_NAMES):]   # P3, T44 (y's state rows are x)
+                x = self.observer.update(model, x, [u0], outputs)
+                y = np.concatenate((x, outputs))
         prev, self._prev = self._prev, (x.copy(), u0)
         if model is None:
             return self._fallback(t_s, status, detail)
