@@ -39,6 +39,8 @@ def test_models_not_valid_get_no_forecast_and_are_counted(tmp_path):
         diag = s.diagnostics_of('predictor')
         assert diag['loss.models_dropped.invalid'] == str(invalid)
         assert diag['loss.forecasts'] == str(len(valid))
+        # The last forecasts (k+5 past the flight) have no error message: wait for them too.
+        s.probe.spin_until(lambda: len(s.forecasts) == len(valid), what='every forecast')
         assert sorted(int(t.header.stamp.sec * 10**9 + t.header.stamp.nanosec) // 20_000_000
                       for t in s.forecasts) == valid
         for msg in s.errors:
