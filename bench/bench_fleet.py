@@ -57,7 +57,7 @@ from lpv_ident.ros.sample_codec import seconds_to_ns  # noqa: E402
 from lpv_ident.ros.sample_serialized import (SerializedSampleDecoder,  # noqa: E402
                                              SerializedSampleEncoder)
 from lpv_ident.ros.stages import IdentifierStage, PredictorStage  # noqa: E402
-from lpv_ident.utils.params_file import load_ros_parameters  # noqa: E402
+from lpv_ident.utils.params_file import load_ros_parameters, load_yaml  # noqa: E402
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
@@ -397,7 +397,7 @@ def main(argv=None) -> int:
                         help='with --only-fleet: three processes or identifier+predictor in one')
     args = parser.parse_args(argv)
     pairs = (p.split('=', 1) for p in args.sim_param)
-    SIM_EXTRA.update({name: yaml.safe_load(value) for name, value in pairs})
+    SIM_EXTRA.update({name: load_yaml(value) for name, value in pairs})
     if args.quick:
         args.seconds, args.baseline_seconds, args.sweep_seconds = 10.0, 5.0, 8.0
         args.sweep = args.sweep[:1]

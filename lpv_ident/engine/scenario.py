@@ -28,9 +28,9 @@ from pathlib import Path
 from typing import Optional, Sequence, Tuple, Union
 
 from lpv_ident.engine.atmosphere import ALTITUDE_RANGE_M, SPEED_RANGE_MPS
+from lpv_ident.utils.params_file import load_yaml
 from lpv_ident.utils.validation import as_array, as_scalar, check_keys, InputError
 import numpy as np
-import yaml
 
 WF_RANGE_KGPS = (0.0, 0.2)     # WFMAX of the HMU is 785 lbm/hr = 0.099 kg/s (TM-100991 Table C.1)
 COLUMNS = ('time_s', 'speed_mps', 'altitude_m', 'wf_kgps')
@@ -170,7 +170,7 @@ class Scenario:
                                      f'non-numeric entry') from exc
         elif suffix in ('.yaml', '.yml'):
             with file_path.open('r', encoding='utf-8') as stream:
-                table = yaml.safe_load(stream)
+                table = load_yaml(stream)
             if not isinstance(table, dict):
                 raise InputError(f'{file_path}: expected a mapping of {list(YAML_KEYS)}')
             check_keys(f'scenario ({file_path.name})', list(table), YAML_KEYS)

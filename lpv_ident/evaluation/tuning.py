@@ -28,6 +28,7 @@ from lpv_ident.evaluation.experiment import (dynamics_rows, PRODUCT, product_obs
                                              summarize_all, Y_NAMES)
 from lpv_ident.evaluation.metrics import error_stats
 from lpv_ident.identification.config import IdentifierConfig
+from lpv_ident.utils.params_file import load_yaml
 from lpv_ident.utils.validation import InputError
 import numpy as np
 import yaml
@@ -197,7 +198,7 @@ def parse_changes(items: Sequence[str]) -> Dict[str, object]:
         if not sep or not name.strip():
             raise InputError(f'--set needs name=value, got {item!r}')
         try:
-            changes[name.strip()] = yaml.safe_load(text)
+            changes[name.strip()] = load_yaml(text)
         except yaml.YAMLError as error:
             raise InputError(f'--set {name.strip()}: the value is not YAML: {error}') from None
     return changes

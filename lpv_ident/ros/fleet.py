@@ -22,9 +22,9 @@ import re
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 from lpv_ident.engine.simulator import SimulatorConfig
+from lpv_ident.utils.params_file import load_yaml
 from lpv_ident.utils.validation import check_keys, InputError
 import numpy as np
-import yaml
 
 #: Largest fleet one runner starts (the names and the ROS graph stay manageable).
 MAX_ENGINES = 999
@@ -140,7 +140,7 @@ class FleetSpec:
         file_path = Path(path)
         if not file_path.is_file():
             raise InputError(f'fleet file not found: {file_path}')
-        document = yaml.safe_load(file_path.read_text(encoding='utf-8')) or {}
+        document = load_yaml(file_path.read_text(encoding='utf-8')) or {}
         if not isinstance(document, dict) or not isinstance(document.get('fleet'), dict):
             raise InputError(f'{file_path}: expected a top-level mapping "fleet:"')
         fleet = document['fleet']

@@ -42,6 +42,8 @@ def as_array(name: str, value, shape: Union[ShapeSpec, int, None] = None,
 def as_scalar(name: str, value, low: Optional[float] = None, high: Optional[float] = None,
               low_inclusive: bool = True, high_inclusive: bool = True) -> float:
     """Return ``value`` as a finite float within [low, high] (bounds optional), or raise."""
+    if isinstance(value, (str, bytes)):   # float('0.5') would pass and the str be kept
+        raise InputError(f'{name} must be a number, got {value!r}')
     try:
         number = float(value)
     except (TypeError, ValueError) as exc:

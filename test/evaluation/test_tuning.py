@@ -110,3 +110,12 @@ def test_the_long_tuning_flight_reports_reproducible_segments(capsys):
     with pytest.raises(InputError, match='segments'):
         tuning.long_flight(config, 0, duration_s=30.0, segments=0)
     assert tuning.main(['--long', '--flights', '9']) == 2
+
+
+def test_set_values_are_yaml_with_exponent_floats_and_bad_items_are_refused():
+    assert tuning.parse_changes(['r_du=1e-2', 'mode=product', 'bias_nodes=2']) == {
+        'r_du': 0.01, 'mode': 'product', 'bias_nodes': 2}
+    with pytest.raises(InputError, match='--set needs name=value'):
+        tuning.parse_changes(['r_du'])
+    with pytest.raises(InputError, match='the value is not YAML'):
+        tuning.parse_changes(['r_du=[1'])

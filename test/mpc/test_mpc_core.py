@@ -257,6 +257,21 @@ def test_config_yaml_is_the_default_and_unknown_keys_fail():
         MPCConfig.from_dict({'horizn': 10})
 
 
+def test_config_file_reads_exponents_without_a_dot_as_numbers_and_refuses_quoted_ones(
+        tmp_path):
+    # YAML 1.1 (PyYAML) reads `1e-2` as a string; rcl, which reads the same file for the
+    # node, as a double. The loader follows rcl, and a quoted number is refused, not kept.
+    path = tmp_path / 'mpc.yaml'
+    path.write_text('mpc_controller:\n  ros__parameters:\n    r_du: 1e-2\n'
+                    '    max_spectral_radius: 1.1E+0\n')
+    config = MPCConfig.from_yaml(path)
+    assert config.r_du == 0.01 and type(config.r_du) is float
+    assert config.max_spectral_radius == 1.1
+    path.write_text('mpc_controller:\n  ros__parameters:\n    r_du: "1e-2"\n')
+    with pytest.raises(InputError, match="r_du must be a number, got '1e-2'"):
+        MPCConfig.from_yaml(path)
+
+
 @pytest.mark.parametrize('args, match', [
     ((0.0, [1.0], Y0, U0), 'x must have shape'),
     ((0.0, X0, Y0[:3], U0), 'y must have shape'),

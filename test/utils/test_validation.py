@@ -1,6 +1,6 @@
 """The shared argument checks: which argument, what was expected, what came."""
 
-from lpv_ident.utils.validation import as_int, InputError
+from lpv_ident.utils.validation import as_int, as_scalar, InputError
 import numpy as np
 import pytest
 
@@ -22,3 +22,11 @@ def test_as_int_names_the_argument_and_what_was_wrong(value, low, message):
     with pytest.raises(InputError) as info:
         as_int('n', value, low)
     assert str(info.value) == message
+
+
+@pytest.mark.parametrize('value', ['0.5', b'0.5', '1e-3'])
+def test_as_scalar_refuses_text_that_float_would_read(value):
+    # float('0.5') works, and a config would keep the str: a later product fails far away.
+    with pytest.raises(InputError, match=f'r must be a number, got {value!r}'):
+        as_scalar('r', value)
+    assert as_scalar('r', np.float32(0.5)) == 0.5 and as_scalar('r', 2) == 2.0
