@@ -80,6 +80,7 @@ def test_all_hostile_kinds_in_a_row_through_a_live_identifier(tmp_path):
             expected[f'rejected.{kind.reason}'] = str(int(expected.get(
                 f'rejected.{kind.reason}', '0')) + 1)
         expected['rejected_total'] = str(len(KINDS))
+        expected['models'] = str(len(models_ref))   # a report from after the last sample
 
         def counted():
             diag = s.diagnostics_of('identifier')

@@ -111,15 +111,18 @@ def test_two_interleaved_sources_cannot_take_the_lock_from_each_other(tmp_path):
             np.testing.assert_array_equal(model.A, models_ref[model.k].A)
         s.probe.spin_until(lambda: len(s.errors) == len(errors_ref), what='7 forecast, scored')
 
-        def intruder_accounted(node, rejected_key, held_key):
+        def intruder_accounted(node, rejected_key, held_key, **final):
             diag = s.diagnostics_of(node) or {}
-            return int(diag.get(rejected_key, 0)) + int(diag.get(held_key, 0)) == 115
-        # Every sample of stream 8 rejected (its latest may still be held as a candidate).
-        s.probe.spin_until(lambda: intruder_accounted('identifier', 'rejected.other_stream',
-                                                      'held'), what='the intruder rejected')
+            return int(diag.get(rejected_key, 0)) + int(diag.get(held_key, 0)) == 115 and all(
+                diag.get(key) == value for key, value in final.items())
+        trained = trained_pairs(rows)   # the same samples offline: nothing of 8 was learned
+        # Every sample of stream 8 rejected (its latest may still be held as a candidate), in a
+        # report from after stream 7's last sample too (the two streams interleave freely).
+        s.probe.spin_until(lambda: intruder_accounted(
+            'identifier', 'rejected.other_stream', 'held', trained_pairs=str(trained)),
+            what='the intruder rejected')
         diag = s.diagnostics_of('identifier')
         assert diag['stream_id'] == '7' and diag['stream_switches'] == '0'
-        trained = trained_pairs(rows)   # the same samples offline: nothing of 8 was learned
         assert diag['trained_pairs'] == str(trained) and diag['rejected_total'] == diag[
             'rejected.other_stream']
         s.probe.spin_until(lambda: int((s.diagnostics_of('predictor') or {}).get(

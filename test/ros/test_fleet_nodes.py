@@ -205,8 +205,10 @@ def test_the_fleet_predictor_can_leave_models_not_valid_out():
             valid = [m.k for m in map(model_codec.decode_model, models[engine])
                      if m.health.valid]
             assert 0 < len(valid) < 250
-            probe.spin_until(lambda: diagnostics_of(diagnostics[engine], 'predictor').get(
-                'loss.models_received') == '250', what=f'{engine} predictor diagnostics')
+            # every model received and none waiting for its sample (forecasts then final)
+            probe.spin_until(lambda: [diagnostics_of(diagnostics[engine], 'predictor').get(key)
+                                      for key in ('loss.models_received', 'loss.models_waiting')
+                                      ] == ['250', '0'], what=f'{engine} predictor diagnostics')
             diag = diagnostics_of(diagnostics[engine], 'predictor')
             assert diag['loss.models_dropped.invalid'] == str(250 - len(valid))
             assert diag['loss.forecasts'] == str(len(valid))

@@ -98,7 +98,9 @@ def test_malformed_samples_are_rejected_counted_and_leave_the_state_alone(suite)
         np.testing.assert_array_equal(model.A, models_ref[model.k].A)
     expected = {'rejected.non_finite': '1', 'rejected.length': '1', 'rejected.names': '1',
                 'rejected.duplicate': '1', 'rejected.out_of_order': '1',
-                'rejected.stamp_order': '1', 'rejected_total': '6'}
+                'rejected.stamp_order': '1', 'rejected_total': '6',
+                # and a report after the last sample: the counts above are final 30 before it
+                'models': str(len(models_ref))}
 
     def counted():
         diag = s.diagnostics_of('identifier')
