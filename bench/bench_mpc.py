@@ -20,12 +20,19 @@ of the governor's, zero violations, warm p99 <= 5 ms.
 ``--oracle`` hands the MPC the simulator's own two-state linearization at hover
 (:func:`lpv_ident.evaluation.dynamics.discrete_plant_model`) instead of the identified models:
 a ceiling check of the controller itself (the identifier still runs, its models unused).
-``--set name=value`` changes an MPCConfig field (e.g. ``state_estimate=filtered``). A third
+``--set name=value`` changes an MPCConfig field (e.g. ``state_estimate=filtered``);
+``--load-feed-forward`` gives the MPC the load power per engine as a measured disturbance
+(``load_inertia_kgm2`` and ``np_rated_rpm`` of the simulator's rotor and engine).
+``--tuning-flight i`` flies the speed profile of tuning flight i
+(:data:`lpv_ident.evaluation.tuning.TUNING_FLIGHTS`, at each ``--altitudes``) instead of
+Figure 3, and ``--seed`` sets the noise seed (0): MPC settings are chosen there, never on the
+reported Figure 3 runs (docs/mpc.md). A third
 row flies the governor without its load-demand feed-forward (``GovernorConfig(
 load_feed_forward=False)``, feedback only, as the MPC is).
 
 Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration 0]
-[--noise] [--mode paper|product] [--oracle] [--set name=value ...]``.
+[--noise] [--mode paper|product] [--oracle] [--set name=value ...] [--load-feed-forward]
+[--tuning-flight i] [--seed s]``.
 """
 
 import argparse
@@ -37,8 +44,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))   # runs from a checkout, installed or not
 
 from lpv_ident.engine.governor import GovernorConfig  # noqa: E402
+from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig  # noqa: E402
 from lpv_ident.evaluation.dynamics import discrete_plant_model  # noqa: E402
-from lpv_ident.evaluation.tuning import parse_changes  # noqa: E402
+from lpv_ident.evaluation.tuning import (parse_changes, TUNING_FLIGHTS,  # noqa: E402
+                                         tuning_profile)
 from lpv_ident.identification.config import PRODUCT_RANGES  # noqa: E402
 from lpv_ident.identification.mlos_elm import MLOSELM  # noqa: E402
 from lpv_ident.mpc.closed_loop import (identification_flight, identifier_config,  # noqa: E402
@@ -77,10 +86,25 @@ def main() -> None:
                         help="MPC on the simulator's own linearization, not the identified model")
     parser.add_argument('--set', nargs='*', default=[], metavar='NAME=VALUE',
                         help='MPCConfig changes')
+    parser.add_argument('--load-feed-forward', action='store_true',
+                        help="the simulator rotor's load as a measured disturbance of the MPC")
+    parser.add_argument('--tuning-flight', type=int, default=None,
+                        choices=range(len(TUNING_FLIGHTS)),
+                        help="fly this tuning flight's speed profile instead of Figure 3")
+    parser.add_argument('--seed', type=int, default=0, help='noise seed')
     args = parser.parse_args()
     mode = args.mode or ('product' if args.noise else 'paper')
-    config = MPCConfig.from_dict(parse_changes(args.set))   # unknown names refused
-    print(f'Figure 3 scenario, MPC N = {config.horizon}, sample {config.sample_period_s:g} s, '
+    changes = parse_changes(args.set)
+    if args.load_feed_forward:
+        sim = EngineSimulator(SimulatorConfig())
+        changes.update(load_inertia_kgm2=sim.rotor.inertia_per_engine_kgm2,
+                       np_rated_rpm=sim.engine.params.np_design_rpm)
+        args.set.append(f'load_inertia_kgm2={changes["load_inertia_kgm2"]:.4g}')
+    config = MPCConfig.from_dict(changes)   # unknown names refused
+    flight = ('Figure 3' if args.tuning_flight is None
+              else f'tuning flight {args.tuning_flight}')
+    print(f'{flight} scenario, noise seed {args.seed}, MPC N = {config.horizon}, sample '
+          f'{config.sample_period_s:g} s, '
           f'{"0.2 % noise on every sensor" if args.noise else "noise-free"}, identifier '
           f'{mode} mode{", MPC on the plant linearization (oracle)" if args.oracle else ""}'
           f'{", " + " ".join(args.set) if args.set else ""}')
@@ -90,18 +114,21 @@ def main() -> None:
     print(' | '.join(header))
     verdicts = []
     for altitude in args.altitudes:
-        governor = run_loop(altitude, 'governor', config, args.duration,
-                            noise=args.noise).figures(config)
-        feedback_only = run_loop(altitude, 'governor', config, args.duration, noise=args.noise,
-                                 governor_config=GovernorConfig(load_feed_forward=False)
-                                 ).figures(config)
+        flown = {'noise': args.noise, 'seed': args.seed, 'profile': None if (
+            args.tuning_flight is None) else tuning_profile(
+                TUNING_FLIGHTS[args.tuning_flight][0], altitude)}
+        governor = run_loop(altitude, 'governor', config, args.duration, **flown
+                            ).figures(config)
+        feedback_only = run_loop(altitude, 'governor', config, args.duration,
+                                 governor_config=GovernorConfig(load_feed_forward=False),
+                                 **flown).figures(config)
         identifier = MLOSELM(identifier_config(**mode_settings(mode)))
-        k = identification_flight(identifier, altitude, noise=args.noise)
+        k = identification_flight(identifier, altitude, seed=args.seed, noise=args.noise)
         wall = time.perf_counter()
         oracle = (discrete_plant_model(altitude, 0.0, config.sample_period_s) if args.oracle
                   else None)
         loop = run_loop(altitude, 'mpc', config, args.duration, identifier, k + 10,
-                        cold_baseline=True, noise=args.noise,
+                        cold_baseline=True, **flown,
                         corrupt=None if oracle is None else (lambda i, model: oracle))
         wall = time.perf_counter() - wall
         mpc = loop.figures(config)

@@ -22,6 +22,7 @@ from typing import Dict, Optional
 
 from lpv_ident.engine.governor import GovernorConfig
 from lpv_ident.engine.scenario import Scenario
+from lpv_ident.engine.sensors import MeasurementNoise
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
 from lpv_ident.identification.config import IdentifierConfig, PAPER_RANGES
 from lpv_ident.identification.mlos_elm import MLOSELM
@@ -118,7 +119,8 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
              mpc_config: MPCConfig = MPCConfig(), duration_s: float = 0.0,
              identifier: Optional[MLOSELM] = None, k0: int = 0, scenario: str = 'figure3',
              corrupt=None, cold_baseline: bool = False, noise: bool = False,
-             seed: int = 0, governor_config: GovernorConfig = GovernorConfig()) -> LoopResult:
+             seed: int = 0, governor_config: GovernorConfig = GovernorConfig(),
+             profile: Optional[Scenario] = None) -> LoopResult:
     """
     Fly ``scenario`` at ``altitude_m`` under the governor or the MPC; return the traces.
 
@@ -128,18 +130,23 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
     ``cold_baseline`` runs a second, cold-started controller on the same inputs (its commands
     unused) and records its solve times: the same QPs solved without warm start. ``noise``
     puts 0.2 % measurement noise (seed ``seed``) on everything the identifier, the MPC and the
-    governor see; the traces and figures stay the true values. ``governor_config`` is the
-    simulator's governor (e.g. without its load-demand feed-forward).
+    governor see (the MPC's load power too, used when ``mpc_config.load_inertia_kgm2`` > 0;
+    the governor's load demand stays exact, as in the simulator); the traces and figures stay
+    the true values. ``governor_config`` is the
+    simulator's governor (e.g. without its load-demand feed-forward); ``profile`` a flight to
+    fly instead of ``scenario`` (e.g. a tuning flight).
     """
     sim_cfg = SimulatorConfig(altitude_m=altitude_m, scenario=scenario,
                               mode='governor' if controller == 'governor' else 'external',
                               noise=bool(noise), governor_noise=bool(noise), seed=int(seed))
-    sim = EngineSimulator(sim_cfg, governor_config=governor_config)
+    sim = EngineSimulator(sim_cfg, profile, governor_config=governor_config)
     duration = duration_s or (sim.scenario.end_s - sim.t_s)
     n = int(round(duration / sim_cfg.sample_period_s))
     mpc = LTVMPC(mpc_config) if controller == 'mpc' else None
     cold = LTVMPC(mpc_config, warm_start=False) if cold_baseline and mpc else None
     rows = np.zeros((n + 1, 9))
+    load_sensor = MeasurementNoise(sim_cfg.noise_magnitude, (seed + 2) % 2 ** 63, 1) if (
+        noise) else None
     sample = sim.current
     k = k0
     counts: Dict[str, int] = {}
@@ -156,8 +163,10 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
             model = out.model
             if corrupt is not None and model is not None:
                 model = corrupt(i, model)
+            load_kw = sample.load_kw if load_sensor is None else (
+                load_sensor.apply([sample.load_kw])[0])
             measured = (sample.t_s, [m.ng_pct, m.np_pct],
-                        [m.ng_pct, m.np_pct, m.p3_kpa, m.t44_k], m.wf_kgps)
+                        [m.ng_pct, m.np_pct, m.p3_kpa, m.t44_k], m.wf_kgps, load_kw)
             if model is not None:
                 mpc.set_model(model, sample.t_s)
             result = mpc.step(*measured)

@@ -22,6 +22,15 @@ np), ng ``ng_disturbance_gain`` (0: an ng residual is model error, and feeding i
 fuel flow chatter once a T44 limit is active), outputs ``output_disturbance_gain`` (0.3, for the
 same reason through the fuel-to-T44 feed-through D).
 
+Measured load (``load_inertia_kgm2`` J > 0, the load power per engine at the power-turbine
+shaft L given to :meth:`LTVMPC.step`): its change since the first sample enters np's
+equation as a measured disturbance, held over the horizon, ``f + w_hat + e_L (L(k) - L(0))``
+with ``e_L = -1e5 (30/pi)^2 T / (J n_r^2)`` % per kW (the power balance dn/dt = (30/pi)^2 dP /
+(J n) at the rated speed n_r: seed Eq. 2 with the factor in the numerator), so the fuel moves
+as the load changes, before np sags. The residual ``w_hat`` is taken with the same term, so a
+load the model's own offset f has already absorbed is not counted twice in the prediction; the
+filtered start (``state_estimate`` 'filtered') runs its model with the term too.
+
 QP in z = [du_0 .. du_{N-1} (g/s), s_ng, s_p3, s_t44]::
 
     min  sum_i q_np (np(k+d+i+1) - np_ref)^2 + r_du du_i^2 + sum_o (rho_lin s_o + rho_quad s_o^2)
@@ -36,7 +45,7 @@ failed QP: the controller then holds the last safe command and, after ``release_
 fallback, releases the plant (no command) so that the engine's own governor takes over.
 """
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 import time
 from typing import Optional, Union
@@ -86,7 +95,9 @@ class MPCConfig:
     ``input_mismatch_pct`` percent of the command (otherwise the plant is not following the
     commands and the measured value is used, counted in ``LTVMPC.n_input_mismatches``);
     ``state_estimate`` 'filtered' starts the prediction from a Kalman filter of the state on
-    the model instead of the measured ng, np.
+    the model instead of the measured ng, np. Measured load: ``load_inertia_kgm2`` (rotor
+    and drive train inertia per engine reflected to the power-turbine shaft, kg m^2; 0 = no
+    load feed-forward) and ``np_rated_rpm`` (the power turbine's 100 % speed).
     """
 
     horizon: int = 20
@@ -119,6 +130,8 @@ class MPCConfig:
     input_source: str = 'command'
     input_mismatch_pct: float = 2.0
     state_estimate: str = 'measured'
+    load_inertia_kgm2: float = 0.0
+    np_rated_rpm: float = 20900.0
 
     def __post_init__(self):
         """Validate every field, naming the value and its allowed range."""
@@ -149,9 +162,19 @@ class MPCConfig:
         as_scalar('model_timeout_s', self.model_timeout_s, 0.0, 1e6, low_inclusive=False)
         as_scalar('release_after_s', self.release_after_s, 0.0, 1e6)
         as_scalar('input_mismatch_pct', self.input_mismatch_pct, 0.0, 100.0)
+        as_scalar('load_inertia_kgm2', self.load_inertia_kgm2, 0.0, 1e4)
+        as_scalar('np_rated_rpm', self.np_rated_rpm, 100.0, 1e6)
         for name in ('check_gain_signs', 'use_model_health'):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f'{name} must be true or false, got {getattr(self, name)!r}')
+
+    @property
+    def load_np_pct_per_kw(self) -> float:
+        """Return e_L, the np change (%) per sample per kW of added load (0: no inertia)."""
+        if self.load_inertia_kgm2 == 0.0:
+            return 0.0
+        return (-100.0 * (30.0 / np.pi) ** 2 * 1e3 * self.sample_period_s
+                / (self.load_inertia_kgm2 * self.np_rated_rpm ** 2))
 
     @property
     def du_max_gps(self) -> float:
@@ -304,8 +327,10 @@ class LTVMPC:
     ``w_hat`` / ``e_hat`` (filtered state / output disturbance), ``u_safe`` (last safe
     command, kg/s), ``fallback_since_s`` (start of the current fallback, None when solving),
     ``counts`` (steps per status), the last QP solution ``z``, ``command_kgps`` (the last
-    command sent), ``n_input_mismatches`` and ``observer`` (the state filter with
-    ``state_estimate`` 'filtered').
+    command sent), ``n_input_mismatches``, ``observer`` (the state filter with
+    ``state_estimate`` 'filtered'), ``load_w`` (the measured load's term of the state
+    equation, [ng, np] % per sample) and ``n_load_missing`` (steps without a load although
+    ``load_inertia_kgm2`` asks for one: the last load is held).
     """
 
     def __init__(self, config: MPCConfig = MPCConfig(), warm_start: bool = True):
@@ -321,7 +346,10 @@ class LTVMPC:
         self.fallback_since_s: Optional[float] = None
         self.counts = dict.fromkeys(STATUSES, 0)
         self.z: Optional[np.ndarray] = None
-        self._prev = None          # (x, u) of the previous step
+        self._prev = None          # (x, u, load_w) of the previous step
+        self.load_w = np.zeros(len(STATE_NAMES))
+        self.n_load_missing = 0
+        self._load0_kw: Optional[float] = None
         #: The last command sent (None before the first and once released), and the samples
         #: whose measured fuel flow was used instead because it differed from it.
         self.command_kgps: Optional[float] = None
@@ -392,7 +420,7 @@ class LTVMPC:
         model, cfg = self.model, self.config
         n, d = cfg.horizon, cfg.input_delay_samples
         A, B, C, D = model.A, model.B[:, 0], model.C, model.D[:, 0]
-        w = model.f + self.w_hat
+        w = model.f + self.w_hat + self.load_w
         g = model.g + self.e_hat
         # x(k+d) from the input already applied.
         x_c = np.asarray(x, dtype=np.float64)
@@ -480,23 +508,41 @@ class LTVMPC:
         return result, time.perf_counter() - start
 
     # ------------------------------------------------------------------ step
-    def step(self, t_s: float, x, y, u_meas: float) -> MPCResult:
+    def step(self, t_s: float, x, y, u_meas: float,
+             load_kw: Optional[float] = None) -> MPCResult:
         """
         Decide the fuel command after the sample of time ``t_s``.
 
         ``x`` = [ng_pct, np_pct], ``y`` = [ng_pct, np_pct, p3_kpa, t44_k] and ``u_meas`` the
-        fuel flow of that sample (the input being applied). Returns the command or a fallback.
+        fuel flow of that sample (the input being applied); ``load_kw`` the measured load power
+        per engine at the power-turbine shaft (used with ``load_inertia_kgm2`` > 0; None = not
+        measured this sample). Returns the command or a fallback.
         """
-        result = self._step(t_s, x, y, u_meas)
+        result = self._step(t_s, x, y, u_meas, load_kw)
         self.command_kgps = result.command_kgps
         return result
 
-    def _step(self, t_s: float, x, y, u_meas: float) -> MPCResult:
+    def _measured_load(self, load_kw: Optional[float]) -> None:
+        """Set ``load_w`` from the load's change since the first one (held when missing)."""
+        gain = self.config.load_np_pct_per_kw
+        if gain == 0.0:
+            return
+        if load_kw is None:
+            self.n_load_missing += 1
+            return
+        load_kw = as_scalar('load_kw', load_kw, 0.0, 1e5)
+        if self._load0_kw is None:
+            self._load0_kw = load_kw
+        self.load_w = np.array([0.0, gain * (load_kw - self._load0_kw)])
+
+    def _step(self, t_s: float, x, y, u_meas: float, load_kw: Optional[float]) -> MPCResult:
         cfg = self.config
         t_s = as_scalar('t_s', t_s)
         x = as_array('x', x, len(STATE_NAMES))
         y = as_array('y', y, len(OUTPUT_NAMES))
         u0 = as_scalar('u_meas', u_meas, 0.0, 0.2)
+        load_prev = self.load_w
+        self._measured_load(load_kw)
         if cfg.input_source == 'command' and self.command_kgps is not None:
             # What is being applied, without the sensor's noise; unless the plant is not
             # following the commands (its governor took over, a command was lost or late).
@@ -517,7 +563,8 @@ class LTVMPC:
                 self.observer.reset()          # restart from the measurement with a model
             else:
                 outputs = y[len(STATE_NAMES):]   # P3, T44 (y's state rows are x)
-                x = self.observer.update(model, x, [u0], outputs)
+                moved = model if not load_prev.any() else replace(model, f=model.f + load_prev)
+                x = self.observer.update(moved, x, [u0], outputs)
                 y = np.concatenate((x, outputs))
         prev, self._prev = self._prev, (x.copy(), u0)
         if model is None:
@@ -525,7 +572,7 @@ class LTVMPC:
         # Disturbance estimates (offset-free MPC): one-step state residual, output residual.
         gain = np.array([cfg.ng_disturbance_gain, cfg.disturbance_gain])
         if prev is not None:
-            w_raw = x - (model.A @ prev[0] + model.B[:, 0] * prev[1] + model.f)
+            w_raw = x - (model.A @ prev[0] + model.B[:, 0] * prev[1] + model.f + load_prev)
             self.w_hat += gain * (w_raw - self.w_hat)
         e_raw = y - (model.C @ x + model.D[:, 0] * u0 + model.g)
         self.e_hat += cfg.output_disturbance_gain * (e_raw - self.e_hat)

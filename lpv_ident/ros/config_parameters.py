@@ -230,4 +230,10 @@ MPC_FIELDS = {
     'state_estimate': FieldDoc("Start of the prediction: 'measured' ng, np or 'filtered' (a "
                                'Kalman filter of the state on the model, for noisy sensors).',
                                choices=STATE_ESTIMATES),
+    'load_inertia_kgm2': FieldDoc('Rotor and drive-train inertia per engine reflected to the '
+                                  "power-turbine shaft, kg m^2: the sample's load_kw then "
+                                  "enters np's prediction as a measured disturbance; 0 = off.",
+                                  low=0.0, high=1e4),
+    'np_rated_rpm': FieldDoc("Power-turbine speed at 100 % np, rpm (the load's effect on np).",
+                             low=100.0, high=1e6),
 }

@@ -12,10 +12,11 @@ import importlib.util
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
+from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
 from lpv_ident.evaluation.dynamics import discrete_plant_model
 from lpv_ident.identification.mlos_elm import MLOSELM
 from lpv_ident.mpc.closed_loop import identification_flight, identifier_config, run_loop
-from lpv_ident.mpc.ltv_mpc import MPCConfig
+from lpv_ident.mpc.ltv_mpc import LTVMPC, MPCConfig
 from lpv_ident.ros import model_codec
 from lpv_ident.ros.mpc_training import save_trained_state
 import numpy as np
@@ -90,6 +91,34 @@ def test_under_noise_the_rate_limit_holds_on_what_is_sent(scenario, trained):
         violations[source] = fig['wf_rate_violations']
     assert violations['command'] == 0
     assert violations['measured'] > 30          # of 600 samples
+
+
+def test_under_noise_a_measured_load_beats_the_governor(scenario, trained):
+    """
+    0.2 % noise (load reading too), the MPC on the plant's linearization, filtered start.
+
+    With the load power as a measured disturbance (``load_inertia_kgm2`` of the simulator's
+    rotor) np stays nearer 100 % than under the governor, whose HMU gets the load demand;
+    without it the MPC must find the load in np's noise (measured 0.079 against 0.138 % max,
+    governor 0.122 %; seeds 1 and 2: 0.096 / 0.135 / 0.119 and 0.066 / 0.194 / 0.115).
+    """
+    oracle = discrete_plant_model(0.0, 20.0, MPCConfig().sample_period_s)
+    inertia = EngineSimulator(SimulatorConfig()).rotor.inertia_per_engine_kgm2
+    figures = {}
+    for name, inertia_kgm2 in (('load', inertia), ('no load', 0.0)):
+        config = MPCConfig(state_estimate='filtered', load_inertia_kgm2=inertia_kgm2)
+        identifier, k0 = trained()
+        loop = run_loop(0.0, 'mpc', config, 0.0, identifier, k0, scenario=scenario,
+                        noise=True, corrupt=lambda i, model: oracle)
+        figures[name] = loop.figures(config)
+        assert figures[name]['governor_samples'] == 0
+    governor = run_loop(0.0, 'governor', config, 0.0, scenario=scenario, noise=True)
+    gov = governor.figures(config)
+    assert figures['load']['np_max_dev_pct'] < 0.75 * figures['no load']['np_max_dev_pct']
+    assert figures['load']['np_rms_dev_pct'] < 0.75 * figures['no load']['np_rms_dev_pct']
+    assert figures['load']['np_max_dev_pct'] < gov['np_max_dev_pct']
+    assert all(figures['load'][key] == 0 for key in figures['load']
+               if key.endswith('violations'))
 
 
 def test_tight_t44_limit_binds_and_holds(scenario, trained):
@@ -173,6 +202,51 @@ def diagnostics_value(messages, key, node='mpc_controller'):
                 if key in values:
                     return values[key]
     return None
+
+
+@pytest.mark.ros
+def test_mpc_node_takes_the_load_from_the_sample(trained):
+    """``load_kw`` of the sample reaches the controller; a sample without it is counted."""
+    from ros_helpers import NodeProcess, private_domain_id, Probe
+    identifier, _ = trained()
+    message = model_message(identifier.model, 0.0)
+    base = {'ng_pct': 91.5, 'np_pct': 100.0, 'p3_kpa': 1150.0, 't44_k': 870.0,
+            'wf_kgps': 0.053}
+    samples = [dict(base, load_kw=560.0 + 20.0 * (k > 5)) if k <= 10 else dict(base)
+               for k in range(1, 14)]
+    # The same controller in process: the node translates, the core decides.
+    reference = LTVMPC(MPCConfig(load_inertia_kgm2=0.781, model_timeout_s=10.0))
+    reference.set_model(model_codec.decode_model(message, allow_non_finite=True), 0.02)
+    expected = [reference.step(0.02 * k, [v['ng_pct'], v['np_pct']],
+                               [v['ng_pct'], v['np_pct'], v['p3_kpa'], v['t44_k']],
+                               v['wf_kgps'], v.get('load_kw')).command_kgps
+                for k, v in enumerate(samples, start=1)]
+    assert reference.n_load_missing == 3 and reference.load_w[1] < 0.0
+    domain = private_domain_id()
+    probe = Probe(domain)
+    node = NodeProcess('mpc_controller_node', domain,
+                       ['-p', 'diagnostics_period_s:=0.1', '-p', 'model_timeout_s:=10.0',
+                        '-p', 'load_inertia_kgm2:=0.781'])
+    try:
+        sample_pub = probe.node.create_publisher(JointState, 'sample', SAMPLE_QOS)
+        model_pub = probe.node.create_publisher(Float64MultiArray, 'model', MODEL_QOS)
+        commands = probe.collect(Float64, 'fuel_command', 10)
+        diagnostics = probe.collect(DiagnosticArray, 'diagnostics', 10)
+        probe.wait_subscribers(sample_pub, 1)
+        probe.wait_subscribers(model_pub, 1)
+        model_pub.publish(message)
+        probe.spin_until(lambda: diagnostics_value(diagnostics, 'models') == '1', 20.0,
+                         'the model to be received')
+        for k, values in enumerate(samples, start=1):
+            sample_pub.publish(sample_message(k, values))
+            probe.spin_until(lambda: len(commands) >= k, 10.0, f'command {k}')
+        assert [c.data for c in commands] == expected
+        probe.spin_until(lambda: diagnostics_value(diagnostics, 'load_missing') == '3', 10.0,
+                         'three samples without a load counted')
+        assert diagnostics_value(diagnostics, 'bad_samples') == '0'
+    finally:
+        node.close()
+        probe.close()
 
 
 @pytest.mark.ros

@@ -241,6 +241,9 @@ def test_plausibility_reports_the_radius():
     ({'terminal_weight': 0.5}, 'terminal_weight'),
     ({'input_source': 'sensor'}, 'input_source must be one of'),
     ({'state_estimate': 'kalman'}, 'state_estimate must be one of'),
+    ({'load_inertia_kgm2': -0.5}, 'load_inertia_kgm2'),
+    ({'np_rated_rpm': 0.0}, 'np_rated_rpm'),
+    ({'r_du': '1e-3'}, 'r_du must be a number'),
 ])
 def test_config_rejects_bad_values(changes, match):
     with pytest.raises(InputError, match=match):
@@ -388,3 +391,80 @@ def test_a_plant_that_does_not_follow_the_commands_is_measured():
     assert mpc.last_start[1] == command * 1.1 and mpc.n_input_mismatches == 1
     with pytest.raises(InputError, match='input_mismatch_pct'):
         MPCConfig(input_mismatch_pct=-1.0)
+
+
+#: The simulator's rotor (RotorLoad.inertia_per_engine_kgm2), kg m^2, and a 20 kW load step.
+ROTOR_J = 0.781
+LOAD_KW, LOAD_STEP_KW = 560.0, 20.0
+
+
+def load_loop(steps: int = 300, noise: float = 0.0, plant_load: bool = True, **changes):
+    """
+    Close the loop on :func:`plant` whose np the load drives as the power balance says.
+
+    The load steps by LOAD_STEP_KW at sample 50; the controller gets the load with the
+    sample (``load_kw``; uniform noise of ``noise`` on every reading). Returns (controller,
+    true np).
+    """
+    mpc = LTVMPC(MPCConfig(**{'load_inertia_kgm2': ROTOR_J, **changes}))
+    e_load = MPCConfig(load_inertia_kgm2=ROTOR_J).load_np_pct_per_kw
+    rng = np.random.default_rng(3)
+    model = plant()
+    x, u = X0.copy(), U0
+    nps = []
+    for k in range(steps):
+        load = LOAD_KW + (LOAD_STEP_KW if k >= 50 else 0.0)
+        y = model.step(x, [u])[1]
+        n = noise * rng.uniform(-1.0, 1.0, 5)
+        mpc.set_model(model, 0.02 * k)
+        result = mpc.step(0.02 * k, x * (1 + n[:2]), y * (1 + n[:4]), u, load * (1 + n[4]))
+        nps.append(x[1])
+        x = model.step(x, [u])[0] + [0.0, e_load * (load - LOAD_KW)]
+        u = result.command_kgps
+    return mpc, np.array(nps)
+
+
+def test_the_load_coefficient_is_the_power_balance():
+    """e_L: dn/dt = (30/pi)^2 dP / (J n) (seed Eq. 2, factor in the numerator), in % a sample."""
+    config = MPCConfig(load_inertia_kgm2=ROTOR_J, np_rated_rpm=20900.0)
+    rpm_per_s = (30.0 / np.pi) ** 2 * 1000.0 / (ROTOR_J * 20900.0)   # 1 kW more load
+    assert config.load_np_pct_per_kw == pytest.approx(-rpm_per_s * 0.02 * 100.0 / 20900.0)
+    assert MPCConfig().load_np_pct_per_kw == 0.0                      # off by default
+
+
+def test_a_measured_load_step_moves_the_fuel_before_np_sags():
+    """The load in the prediction: the residual stays zero and np dips 3x less (slow w_hat)."""
+    mpc, with_load = load_loop(disturbance_gain=0.05)
+    _, without = load_loop(disturbance_gain=0.05, load_inertia_kgm2=0.0)
+    np.testing.assert_allclose(mpc.w_hat, 0.0, atol=1e-9)   # the load explains the np change
+    assert mpc.load_w[1] == pytest.approx(mpc.config.load_np_pct_per_kw * LOAD_STEP_KW)
+    dip, dip_without = (np.max(np.abs(v - 100.0)) for v in (with_load, without))
+    assert dip < 0.35 * dip_without
+    # The two samples before a command can act (input delay) are all that is left.
+    assert dip < 2.5 * abs(mpc.load_w[1])
+
+
+def test_a_measured_load_under_noise_with_the_filtered_start():
+    _, with_load = load_loop(600, 0.002, state_estimate='filtered')
+    _, without = load_loop(600, 0.002, state_estimate='filtered', load_inertia_kgm2=0.0)
+    assert np.max(np.abs(with_load - 100.0)) < 0.5 * np.max(np.abs(without - 100.0))
+
+
+def test_a_missing_load_is_held_and_counted_and_a_bad_one_refused():
+    mpc = LTVMPC(MPCConfig(load_inertia_kgm2=ROTOR_J))
+    mpc.set_model(plant(), 0.0)
+    mpc.step(0.0, X0, Y0, U0, LOAD_KW)
+    mpc.step(0.02, X0, Y0, U0, LOAD_KW + LOAD_STEP_KW)
+    held = mpc.load_w.copy()
+    mpc.step(0.04, X0, Y0, U0)                      # no load in this sample: the last is held
+    np.testing.assert_array_equal(mpc.load_w, held)
+    assert mpc.n_load_missing == 1 and held[1] < 0.0
+    counts = dict(mpc.counts)
+    for bad in (float('nan'), -1.0):
+        with pytest.raises(InputError, match='load_kw'):
+            mpc.step(0.06, X0, Y0, U0, bad)
+    assert mpc.counts == counts and mpc.n_load_missing == 1
+    np.testing.assert_array_equal(mpc.load_w, held)
+    off = controller()                               # without an inertia the load is unused
+    off.step(0.0, X0, Y0, U0)
+    assert off.n_load_missing == 0 and not off.load_w.any()
