@@ -6,6 +6,7 @@ ROS domain (marked ``ros``): the MPC node alone against the test's probe for the
 fallback, and the whole loop (simulator, identifier, MPC) when the node suite is present.
 """
 
+import contextlib
 import copy
 from dataclasses import replace
 import importlib.util
@@ -204,10 +205,43 @@ def diagnostics_value(messages, key, node='mpc_controller'):
     return None
 
 
+@contextlib.contextmanager
+def mpc_node(model, *params):
+    """
+    The MPC node alone on a private domain, ``model`` (a message) published to it.
+
+    Yields (probe, node, publish(k, values) -> waits for command k, commands, diagnostics).
+    """
+    from ros_helpers import NodeProcess, private_domain_id, Probe
+    domain = private_domain_id()
+    probe = Probe(domain)
+    args = ['-p', 'diagnostics_period_s:=0.1', '-p', 'model_timeout_s:=10.0']
+    node = NodeProcess('mpc_controller_node', domain,
+                       args + [arg for param in params for arg in ('-p', param)])
+    try:
+        sample_pub = probe.node.create_publisher(JointState, 'sample', SAMPLE_QOS)
+        model_pub = probe.node.create_publisher(Float64MultiArray, 'model', MODEL_QOS)
+        commands = probe.collect(Float64, 'fuel_command', 10)
+        diagnostics = probe.collect(DiagnosticArray, 'diagnostics', 10)
+        probe.wait_subscribers(sample_pub, 1)
+        probe.wait_subscribers(model_pub, 1)
+        model_pub.publish(model)
+        probe.spin_until(lambda: diagnostics_value(diagnostics, 'models') == '1', 20.0,
+                         'the model to be received')
+
+        def publish(k, values, wait=True):
+            sample_pub.publish(sample_message(k, values))
+            if wait:
+                probe.spin_until(lambda: len(commands) >= k, 10.0, f'command {k}')
+        yield probe, node, model_pub, publish, commands, diagnostics
+    finally:
+        node.close()
+        probe.close()
+
+
 @pytest.mark.ros
 def test_mpc_node_takes_the_load_from_the_sample(trained):
     """``load_kw`` of the sample reaches the controller; a sample without it is counted."""
-    from ros_helpers import NodeProcess, private_domain_id, Probe
     identifier, _ = trained()
     message = model_message(identifier.model, 0.0)
     base = {'ng_pct': 91.5, 'np_pct': 100.0, 'p3_kpa': 1150.0, 't44_k': 870.0,
@@ -222,60 +256,26 @@ def test_mpc_node_takes_the_load_from_the_sample(trained):
                                v['wf_kgps'], v.get('load_kw')).command_kgps
                 for k, v in enumerate(samples, start=1)]
     assert reference.n_load_missing == 3 and reference.load_w[1] < 0.0
-    domain = private_domain_id()
-    probe = Probe(domain)
-    node = NodeProcess('mpc_controller_node', domain,
-                       ['-p', 'diagnostics_period_s:=0.1', '-p', 'model_timeout_s:=10.0',
-                        '-p', 'load_inertia_kgm2:=0.781'])
-    try:
-        sample_pub = probe.node.create_publisher(JointState, 'sample', SAMPLE_QOS)
-        model_pub = probe.node.create_publisher(Float64MultiArray, 'model', MODEL_QOS)
-        commands = probe.collect(Float64, 'fuel_command', 10)
-        diagnostics = probe.collect(DiagnosticArray, 'diagnostics', 10)
-        probe.wait_subscribers(sample_pub, 1)
-        probe.wait_subscribers(model_pub, 1)
-        model_pub.publish(message)
-        probe.spin_until(lambda: diagnostics_value(diagnostics, 'models') == '1', 20.0,
-                         'the model to be received')
+    with mpc_node(message, 'load_inertia_kgm2:=0.781') as (probe, _, _, publish, commands,
+                                                          diagnostics):
         for k, values in enumerate(samples, start=1):
-            sample_pub.publish(sample_message(k, values))
-            probe.spin_until(lambda: len(commands) >= k, 10.0, f'command {k}')
+            publish(k, values)
         assert [c.data for c in commands] == expected
         probe.spin_until(lambda: diagnostics_value(diagnostics, 'load_missing') == '3', 10.0,
                          'three samples without a load counted')
         assert diagnostics_value(diagnostics, 'bad_samples') == '0'
-    finally:
-        node.close()
-        probe.close()
 
 
 @pytest.mark.ros
 def test_mpc_node_holds_then_releases_on_a_corrupted_model(trained):
-    from ros_helpers import NodeProcess, private_domain_id, Probe
     identifier, _ = trained()
     model = identifier.model
-    x = [91.5, 100.0]
-    values = {'ng_pct': x[0], 'np_pct': x[1], 'p3_kpa': 1150.0, 't44_k': 870.0,
+    values = {'ng_pct': 91.5, 'np_pct': 100.0, 'p3_kpa': 1150.0, 't44_k': 870.0,
               'wf_kgps': 0.053}
-    domain = private_domain_id()
-    probe = Probe(domain)
-    node = NodeProcess('mpc_controller_node', domain,
-                       ['-p', 'diagnostics_period_s:=0.1', '-p', 'model_timeout_s:=10.0',
-                        '-p', 'release_after_s:=0.5'])
-    try:
-        sample_pub = probe.node.create_publisher(JointState, 'sample', SAMPLE_QOS)
-        model_pub = probe.node.create_publisher(Float64MultiArray, 'model', MODEL_QOS)
-        commands = probe.collect(Float64, 'fuel_command', 10)
-        diagnostics = probe.collect(DiagnosticArray, 'diagnostics', 10)
-        probe.wait_subscribers(sample_pub, 1)
-        probe.wait_subscribers(model_pub, 1)
-        model_pub.publish(model_message(model, 0.0))
-        probe.spin_until(lambda: diagnostics_value(diagnostics, 'models') == '1', 20.0,
-                         'the model to be received')
-        k = 0
+    with mpc_node(model_message(model, 0.0), 'release_after_s:=0.5') as (
+            probe, node, model_pub, publish, commands, diagnostics):
         for k in range(1, 11):
-            sample_pub.publish(sample_message(k, values))
-            probe.spin_until(lambda: len(commands) >= k, 10.0, f'command {k}')
+            publish(k, values)
         assert diagnostics_value(diagnostics, 'count.ok') is not None
         good = commands[-1].data
         assert 0.012 <= good <= 0.0989
@@ -289,22 +289,18 @@ def test_mpc_node_holds_then_releases_on_a_corrupted_model(trained):
                          'the corrupted model to be received')
         # Held: the same command while within release_after_s (0.5 s = 25 samples) ...
         for k in range(11, 31):
-            sample_pub.publish(sample_message(k, values))
-            probe.spin_until(lambda: len(commands) >= k, 10.0, f'command {k}')
+            publish(k, values)
         assert {round(c.data, 12) for c in commands[10:30]} == {round(good, 12)}
         probe.spin_until(lambda: diagnostics_value(diagnostics, 'status') == 'non_finite_model',
                          10.0, 'the fallback status')
         # ... then released: no command any more (the simulator's governor takes over).
         for k in range(31, 45):
-            sample_pub.publish(sample_message(k, values))
+            publish(k, values, wait=False)
         probe.spin_until(lambda: diagnostics_value(diagnostics, 'released') == 'True'
                          and diagnostics_value(diagnostics, 'samples') == '44', 10.0,
                          'the release')
         assert len(commands) == 35           # k = 36 is 0.5 s after the first held one
         assert node.alive()
-    finally:
-        node.close()
-        probe.close()
 
 
 SUITE_READY = importlib.util.find_spec('lpv_ident.ros.nodes.engine_simulator_node') is not None
