@@ -208,7 +208,7 @@ def diagnostics_value(messages, key, node='mpc_controller'):
 @contextlib.contextmanager
 def mpc_node(model, *params):
     """
-    The MPC node alone on a private domain, ``model`` (a message) published to it.
+    Start the MPC node alone on a private domain and publish ``model`` (a message) to it.
 
     Yields (probe, node, publish(k, values) -> waits for command k, commands, diagnostics).
     """
@@ -256,8 +256,8 @@ def test_mpc_node_takes_the_load_from_the_sample(trained):
                                v['wf_kgps'], v.get('load_kw')).command_kgps
                 for k, v in enumerate(samples, start=1)]
     assert reference.n_load_missing == 3 and reference.load_w[1] < 0.0
-    with mpc_node(message, 'load_inertia_kgm2:=0.781') as (probe, _, _, publish, commands,
-                                                          diagnostics):
+    with mpc_node(message, 'load_inertia_kgm2:=0.781') as (
+            probe, _, _, publish, commands, diagnostics):
         for k, values in enumerate(samples, start=1):
             publish(k, values)
         assert [c.data for c in commands] == expected
