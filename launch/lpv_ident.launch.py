@@ -8,7 +8,8 @@ The lpv_ident suite under ``ros2 launch``: simulator -> identifier -> predictor 
 The same suite as ``run_pipeline`` (which stays the plain-Python way to run it): the nodes take
 the installed ``config/*.yaml`` and these arguments on top; the simulator starts its flight once
 the identifier, the predictor (and the recorder) have subscribed, so that they get every sample.
-With ``stop_at_end`` (the default) the launch ends when the flight is done; Ctrl-C stops every
+With ``stop_at_end`` (the default) the launch ends DRAIN_S (1 s) after the flight is done, time
+for the other nodes to take the last samples, models and forecasts; Ctrl-C stops every
 node cleanly at any moment (status 0, the bag completed). ``ros2 launch lpv_ident
 lpv_ident.launch.py --show-args`` lists the arguments.
 
@@ -27,7 +28,7 @@ import tempfile
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction
-from launch.actions import RegisterEventHandler
+from launch.actions import RegisterEventHandler, TimerAction
 from launch.event_handlers import OnProcessExit, OnShutdown
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -37,6 +38,9 @@ from lpv_ident.utils.params_file import load_ros_parameters
 from lpv_ident.utils.validation import InputError
 import yaml
 
+#: Wall time (s) between the simulator's exit and the launch's shutdown (the last messages of
+#: the flight still in the other nodes' queues are processed and recorded).
+DRAIN_S = 1.0
 #: name, default, description of every launch argument.
 ARGUMENTS = (
     ('namespace', '', 'Namespace of the whole suite, e.g. /engine1 (empty: none).'),
@@ -111,10 +115,16 @@ def _suite(context):
                       'exit_when_done': _flag('stop_at_end', arg['stop_at_end'])})
     actions = consumers + [simulator]
     if _flag('stop_at_end', arg['stop_at_end']):
-        actions.append(RegisterEventHandler(OnProcessExit(
-            target_action=simulator,
-            on_exit=[EmitEvent(event=Shutdown(reason='the flight is done'))])))
+        actions.append(_shutdown_after(simulator, 'the flight is done'))
     return actions
+
+
+def _shutdown_after(simulator: Node, reason: str) -> RegisterEventHandler:
+    """Shut the launch down DRAIN_S after the simulator exits (the rest take the last data)."""
+    return RegisterEventHandler(OnProcessExit(
+        target_action=simulator,
+        on_exit=[TimerAction(period=DRAIN_S, actions=[EmitEvent(event=Shutdown(
+            reason=reason))])]))
 
 
 def _fleet(arg: dict, engines: int, speed_up: float, config: Path) -> list:
@@ -155,9 +165,7 @@ def _fleet(arg: dict, engines: int, speed_up: float, config: Path) -> list:
     actions = list(nodes.values()) + [simulator, RegisterEventHandler(OnShutdown(
         on_shutdown=[OpaqueFunction(function=lambda _: shutil.rmtree(workdir, True))]))]
     if stop_at_end:
-        actions.append(RegisterEventHandler(OnProcessExit(
-            target_action=simulator,
-            on_exit=[EmitEvent(event=Shutdown(reason='every flight is done'))])))
+        actions.append(_shutdown_after(simulator, 'every flight is done'))
     return actions
 
 

@@ -3,6 +3,7 @@
 import signal
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from installed import clean_output
 from lpv_ident.ros import bag
 from lpv_ident.ros.model_codec import decode_model
@@ -23,6 +24,16 @@ def bag_counts(path) -> dict:
     info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     return {t['topic_metadata']['name']: t['message_count']
             for t in info['topics_with_message_count']}
+
+
+def recorder_count(arrays, topic: str) -> str:
+    """Return the recorder's latest stored-message count of ``topic`` ('0' before any)."""
+    for array in reversed(arrays):
+        for status in array.status:
+            if status.name.endswith('recorder'):
+                values = {kv.key: kv.value for kv in status.values}
+                return values.get(f'count.{topic}', '0')
+    return '0'
 
 
 def assert_every_process_finished_cleanly(output: str) -> None:
@@ -63,6 +74,7 @@ def test_ctrl_c_stops_the_launched_suite_cleanly(ros, tmp_path, moment):
     try:
         # Not a sample subscriber: the simulator waits for exactly the suite's three.
         forecasts = probe.collect(JointTrajectory, 'forecast', STREAM_SUB_QOS)
+        diagnostics = probe.collect(DiagnosticArray, 'diagnostics', 50)
         job = ros.start(*LAUNCH, 'speed_up:=2.0', f'bag:={tmp_path / "bag"}', tty=True)
         if moment == 'starting':
             # every node process is up and still importing and compiling (the first launch
@@ -73,10 +85,11 @@ def test_ctrl_c_stops_the_launched_suite_cleanly(ros, tmp_path, moment):
                 time.sleep(0.05)
             time.sleep(0.5)
         else:
-            # 110 forecasts seen here: the recorder, which gets the samples on its own, has
-            # had 0.1 s (10 samples at speed_up 2) to store the 100th (seen once: 99 stored
-            # when Ctrl-C followed the 100th forecast at once on a loaded CI machine)
+            # Flying, and the recorder (which takes the samples on its own, and was seen once
+            # 10 samples behind the predictor) says it has stored 100 samples.
             probe.spin_until(lambda: len(forecasts) >= 110, timeout=90, what='110 forecasts')
+            probe.spin_until(lambda: int(recorder_count(diagnostics, '/sample')) >= 100,
+                             timeout=60, what='the recorder storing 100 samples')
         job.send(signal.SIGINT)                  # Ctrl-C in the launching terminal
         assert job.wait(timeout=60) == 0, job.output
         assert_every_process_finished_cleanly(job.output)
