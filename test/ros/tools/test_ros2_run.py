@@ -51,12 +51,14 @@ def test_every_node_runs_and_the_graph_tools_see_the_live_suite(ros, tmp_path):
 
         # A fresh ros2 process discovers the graph anew; a busy machine may need a second look.
         wanted = {f'/{name}' for name in NODES}
-        for _ in range(3):
+        for _ in range(5):
             listed = ros.ros2('node', 'list', '--no-daemon', '--spin-time', '3')
             assert listed.returncode == 0, listed.stderr
             if wanted <= set(listed.stdout.split()):
                 break
-        assert wanted <= set(listed.stdout.split()), listed.stdout
+        missing = wanted - set(listed.stdout.split())
+        assert not missing, (listed.stdout, {name: (jobs[name].alive(), jobs[name].output[-800:])
+                                             for name in NODES if f'/{name}' in missing})
 
         hz = ros.start('ros2', 'topic', 'hz', '/sample', '--spin-time', '3')
         probe.spin_until(lambda: hz.output.count('average rate') >= 3, timeout=60,
