@@ -22,7 +22,9 @@ of the governor's, zero violations, warm p99 <= 5 ms.
 a ceiling check of the controller itself (the identifier still runs, its models unused).
 ``--set name=value`` changes an MPCConfig field (e.g. ``state_estimate=filtered``);
 ``--load-feed-forward`` gives the MPC the load power per engine as a measured disturbance
-(``load_inertia_kgm2`` and ``np_rated_rpm`` of the simulator's rotor and engine).
+(``load_inertia_kgm2`` and ``np_rated_rpm`` of the simulator's rotor and engine);
+``--load-input`` makes it a second input of the identified model instead
+(:func:`lpv_ident.mpc.closed_loop.with_load_input`), which the MPC holds over its horizon.
 ``--tuning-flight i`` flies the speed profile of tuning flight i
 (:data:`lpv_ident.evaluation.tuning.TUNING_FLIGHTS`, at each ``--altitudes``) instead of
 Figure 3, and ``--seed`` sets the noise seed (0): MPC settings are chosen there, never on the
@@ -32,7 +34,7 @@ load_feed_forward=False)``, feedback only, as the MPC is).
 
 Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration 0]
 [--noise] [--mode paper|product] [--oracle] [--set name=value ...] [--load-feed-forward]
-[--tuning-flight i] [--seed s]``.
+[--load-input] [--tuning-flight i] [--seed s]``.
 """
 
 import argparse
@@ -51,7 +53,7 @@ from lpv_ident.evaluation.tuning import (parse_changes, TUNING_FLIGHTS,  # noqa:
 from lpv_ident.identification.config import PRODUCT_RANGES  # noqa: E402
 from lpv_ident.identification.mlos_elm import MLOSELM  # noqa: E402
 from lpv_ident.mpc.closed_loop import (identification_flight, identifier_config,  # noqa: E402
-                                       run_loop)
+                                       run_loop, with_load_input)
 from lpv_ident.mpc.ltv_mpc import MPCConfig  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -88,6 +90,8 @@ def main() -> None:
                         help='MPCConfig changes')
     parser.add_argument('--load-feed-forward', action='store_true',
                         help="the simulator rotor's load as a measured disturbance of the MPC")
+    parser.add_argument('--load-input', action='store_true',
+                        help="the load power as the identified model's second input")
     parser.add_argument('--tuning-flight', type=int, default=None,
                         choices=range(len(TUNING_FLIGHTS)),
                         help="fly this tuning flight's speed profile instead of Figure 3")
@@ -106,7 +110,8 @@ def main() -> None:
     print(f'{flight} scenario, noise seed {args.seed}, MPC N = {config.horizon}, sample '
           f'{config.sample_period_s:g} s, '
           f'{"0.2 % noise on every sensor" if args.noise else "noise-free"}, identifier '
-          f'{mode} mode{", MPC on the plant linearization (oracle)" if args.oracle else ""}'
+          f'{mode} mode{" with the load as input" if args.load_input else ""}'
+          f'{", MPC on the plant linearization (oracle)" if args.oracle else ""}'
           f'{", " + " ".join(args.set) if args.set else ""}')
     header = ('altitude_m', 'controller', 'np_max_dev_pct', 'np_rms_dev_pct', 'violations',
               'fuel_kg', 'governor_samples', 'qp_p50_ms', 'qp_p99_ms', 'cold_p50_ms',
@@ -122,7 +127,8 @@ def main() -> None:
         feedback_only = run_loop(altitude, 'governor', config, args.duration,
                                  governor_config=GovernorConfig(load_feed_forward=False),
                                  **flown).figures(config)
-        identifier = MLOSELM(identifier_config(**mode_settings(mode)))
+        settings = identifier_config(**mode_settings(mode))
+        identifier = MLOSELM(with_load_input(settings) if args.load_input else settings)
         k = identification_flight(identifier, altitude, seed=args.seed, noise=args.noise)
         wall = time.perf_counter()
         oracle = (discrete_plant_model(altitude, 0.0, config.sample_period_s) if args.oracle

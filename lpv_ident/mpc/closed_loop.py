@@ -26,8 +26,8 @@ from lpv_ident.engine.sensors import MeasurementNoise
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
 from lpv_ident.identification.config import IdentifierConfig, PAPER_RANGES
 from lpv_ident.identification.mlos_elm import MLOSELM
-from lpv_ident.mpc.ltv_mpc import LTVMPC, MPCConfig
-from lpv_ident.utils.validation import as_scalar
+from lpv_ident.mpc.ltv_mpc import LOAD_NAME, LTVMPC, MPCConfig
+from lpv_ident.utils.validation import as_scalar, InputError
 import numpy as np
 
 #: Eq. 16 threshold (percent) of the identifier inside the MPC loop (paper: 0.005).
@@ -36,6 +36,11 @@ MPC_DELTA_PCT = 0.2
 #: 30 m/s and back to hover (where the test flight starts; see docs/mpc.md for the effect).
 FLIGHT_SPEED_MPS = (0.0, 0.0, 10.0, 10.0, 20.0, 20.0, 30.0, 30.0, 15.0, 15.0, 0.0, 0.0)
 FLIGHT_TIME_S = tuple(8.0 * i for i in range(len(FLIGHT_SPEED_MPS)))
+#: Normalization range of the load power per engine (kW) as an identifier input: the
+#: simulator's flights at 0-4000 m, hover to 40 m/s, with margin.
+LOAD_RANGE_KW = (300.0, 900.0)
+#: Health limit of A's spectral radius with the load as input (radius 1 = an integrator).
+LOAD_INPUT_RADIUS = 1.01
 
 
 def identifier_config(path: Optional[str] = None, **changes) -> IdentifierConfig:
@@ -44,6 +49,51 @@ def identifier_config(path: Optional[str] = None, **changes) -> IdentifierConfig
         mode='paper', range_min=PAPER_RANGES[0], range_max=PAPER_RANGES[1])
     changes.setdefault('delta_pct', MPC_DELTA_PCT)
     return base.replace(**changes)
+
+
+def with_load_input(config: IdentifierConfig) -> IdentifierConfig:
+    """
+    Return ``config`` with the load power per engine as a second input (``load_kw``).
+
+    A measured disturbance of the model (the MPC holds it over its horizon): under feedback
+    the fuel flow follows the load, and a model without it learns the load's effect as the
+    fuel's (docs/mpc.md). Its hidden group is the fuel group's size; its range LOAD_RANGE_KW.
+    The health limit on A's spectral radius becomes LOAD_INPUT_RADIUS: with the rotor's
+    speed-dependent load an input, np's mode is the power turbine's own near-integrator.
+    """
+    if LOAD_NAME in config.input_names:
+        return config
+    at = len(config.state_names) + len(config.input_names)
+
+    def inserted(values, value):
+        return tuple(values[:at]) + (value,) + tuple(values[at:])
+    return config.replace(input_names=config.input_names + (LOAD_NAME,),
+                          hidden_per_group=tuple(config.hidden_per_group) + (
+                              config.hidden_per_group[-1],),
+                          range_min=inserted(config.range_min, LOAD_RANGE_KW[0]),
+                          range_max=inserted(config.range_max, LOAD_RANGE_KW[1]),
+                          max_spectral_radius=max(config.max_spectral_radius,
+                                                  LOAD_INPUT_RADIUS))
+
+
+def identifier_inputs(identifier: MLOSELM, wf_kgps: float, load_kw: float) -> list:
+    """Return the identifier's inputs of a sample: the fuel flow, and the load if it takes it."""
+    values = {'wf_kgps': wf_kgps, LOAD_NAME: load_kw}
+    unknown = [name for name in identifier.config.input_names if name not in values]
+    if unknown:
+        raise InputError(f'the closed loop has no input {unknown} (only {list(values)})')
+    return [values[name] for name in identifier.config.input_names]
+
+
+def load_sensor(noise: bool, seed: int) -> Optional[MeasurementNoise]:
+    """Return the load reading's 0.2 % noise (its own seeded stream), or None."""
+    return MeasurementNoise(SimulatorConfig().noise_magnitude, (seed + 2) % 2 ** 63, 1) if (
+        noise) else None
+
+
+def read_load(sample, sensor: Optional[MeasurementNoise]) -> float:
+    """Return the sample's load power per engine (kW) as measured."""
+    return sample.load_kw if sensor is None else sensor.apply([sample.load_kw])[0]
 
 
 def identification_flight(identifier: MLOSELM, altitude_m: float, seed: int = 0,
@@ -61,6 +111,7 @@ def identification_flight(identifier: MLOSELM, altitude_m: float, seed: int = 0,
                                           noise=bool(noise), seed=int(seed)), scenario)
     rng = np.random.default_rng(seed)
     sample = sim.current
+    sensor = load_sensor(noise, seed)
     wf_trim = sample.wf_kgps
     integral = 0.0
     k = k0
@@ -68,8 +119,9 @@ def identification_flight(identifier: MLOSELM, altitude_m: float, seed: int = 0,
     offset = 0.0
     for i in range(n):
         m = sample.measured
-        identifier.step(k, [m.ng_pct, m.np_pct], [m.wf_kgps], [m.p3_kpa, m.t44_k],
-                        t_s=sample.t_s)
+        identifier.step(k, [m.ng_pct, m.np_pct],
+                        identifier_inputs(identifier, m.wf_kgps, read_load(sample, sensor)),
+                        [m.p3_kpa, m.t44_k], t_s=sample.t_s)
         k += 1
         error = 100.0 - m.np_pct
         integral += error * sim.config.sample_period_s
@@ -145,8 +197,7 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
     mpc = LTVMPC(mpc_config) if controller == 'mpc' else None
     cold = LTVMPC(mpc_config, warm_start=False) if cold_baseline and mpc else None
     rows = np.zeros((n + 1, 9))
-    load_sensor = MeasurementNoise(sim_cfg.noise_magnitude, (seed + 2) % 2 ** 63, 1) if (
-        noise) else None
+    sensor = load_sensor(noise, seed)
     sample = sim.current
     k = k0
     counts: Dict[str, int] = {}
@@ -157,16 +208,17 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
             break
         if mpc is not None and sim.mode == 'external':
             m = sample.measured
-            out = identifier.step(k, [m.ng_pct, m.np_pct], [m.wf_kgps], [m.p3_kpa, m.t44_k],
-                                  t_s=sample.t_s)
+            load_kw = read_load(sample, sensor)
+            out = identifier.step(k, [m.ng_pct, m.np_pct],
+                                  identifier_inputs(identifier, m.wf_kgps, load_kw),
+                                  [m.p3_kpa, m.t44_k], t_s=sample.t_s)
             k += 1
             model = out.model
             if corrupt is not None and model is not None:
                 model = corrupt(i, model)
-            load_kw = sample.load_kw if load_sensor is None else (
-                load_sensor.apply([sample.load_kw])[0])
             measured = (sample.t_s, [m.ng_pct, m.np_pct],
-                        [m.ng_pct, m.np_pct, m.p3_kpa, m.t44_k], m.wf_kgps, load_kw)
+                        [m.ng_pct, m.np_pct, m.p3_kpa, m.t44_k], m.wf_kgps,
+                        {LOAD_NAME: load_kw})
             if model is not None:
                 mpc.set_model(model, sample.t_s)
             result = mpc.step(*measured)

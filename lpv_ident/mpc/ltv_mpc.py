@@ -48,7 +48,7 @@ fallback, releases the plant (no command) so that the engine's own governor take
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 import time
-from typing import Optional, Union
+from typing import Mapping, Optional, Union
 
 from lpv_ident.identification.lpv_model import LPVModel, PhysicalLPVModel
 from lpv_ident.identification.state_observer import StateObserver
@@ -73,8 +73,11 @@ INPUT_SOURCES = ('command', 'measured')
 #: filter on the model (:class:`~lpv_ident.identification.state_observer.StateObserver`).
 STATE_ESTIMATES = ('measured', 'filtered')
 GPS_PER_KGPS = 1000.0
+#: The sample's load power per engine at the power-turbine shaft (``load_inertia_kgm2``).
+LOAD_NAME = 'load_kw'
 STATUSES = ('ok', 'no_model', 'model_timeout', 'invalid_model', 'untrusted_model',
-            'non_finite_model', 'unstable_model', 'implausible_gain', 'qp_failed', 'released')
+            'non_finite_model', 'unstable_model', 'implausible_gain', 'missing_input',
+            'qp_failed', 'released')
 
 
 @dataclass(frozen=True)
@@ -231,23 +234,31 @@ class MPCResult:
 
 def as_physical(model: Union[LPVModel, PhysicalLPVModel]) -> PhysicalLPVModel:
     """
-    Return the physical-units model, checking names and shapes (x = ng, np; u = wf; y = 4).
+    Return the physical-units model, checking names and shapes (x = ng, np; u = wf, ...; y = 4).
 
     An :class:`LPVModel` (e.g. from ``model_codec.decode_model``) must name its signals as
-    :data:`STATE_NAMES`, :data:`INPUT_NAMES` and :data:`OUTPUT_NAMES`; a
-    :class:`PhysicalLPVModel` is taken in that order.
+    :data:`STATE_NAMES`, :data:`OUTPUT_NAMES` and inputs starting with :data:`INPUT_NAMES`
+    (further inputs, e.g. ``load_kw``, are measured disturbances: :func:`measured_input_names`);
+    a :class:`PhysicalLPVModel` is taken in that order, with the fuel flow as its only input.
     """
+    nu = len(INPUT_NAMES)
     if isinstance(model, LPVModel):
+        nu = len(model.input_names)
         for what, got, want in (('states', model.state_names, STATE_NAMES),
-                                ('inputs', model.input_names, INPUT_NAMES),
+                                ('inputs', model.input_names[:len(INPUT_NAMES)], INPUT_NAMES),
                                 ('outputs', model.y_names, OUTPUT_NAMES)):
             if tuple(got) != want:
                 raise InputError(f'model {what} must be {list(want)}, got {list(got)}')
         model = model.to_physical()
-    nx, nu, ny = len(STATE_NAMES), len(INPUT_NAMES), len(OUTPUT_NAMES)
+    nx, ny = len(STATE_NAMES), len(OUTPUT_NAMES)
     shapes = {'A': (nx, nx), 'B': (nx, nu), 'C': (ny, nx), 'D': (ny, nu), 'f': nx, 'g': ny}
     return PhysicalLPVModel(**{name: as_array(name, getattr(model, name), shape, finite=False)
                                for name, shape in shapes.items()})
+
+
+def measured_input_names(model: Union[LPVModel, PhysicalLPVModel]) -> tuple:
+    """Return the model's inputs after the fuel flow: disturbances measured, not decided."""
+    return tuple(getattr(model, 'input_names', INPUT_NAMES)[len(INPUT_NAMES):])
 
 
 def plausibility(model: PhysicalLPVModel, config: MPCConfig):
@@ -328,9 +339,11 @@ class LTVMPC:
     command, kg/s), ``fallback_since_s`` (start of the current fallback, None when solving),
     ``counts`` (steps per status), the last QP solution ``z``, ``command_kgps`` (the last
     command sent), ``n_input_mismatches``, ``observer`` (the state filter with
-    ``state_estimate`` 'filtered'), ``load_w`` (the measured load's term of the state
-    equation, [ng, np] % per sample) and ``n_load_missing`` (steps without a load although
-    ``load_inertia_kgm2`` asks for one: the last load is held).
+    ``state_estimate`` 'filtered'), ``measured_w`` / ``measured_g`` (the measured
+    disturbances' terms of the state and output equations at the last step: the model's
+    inputs after the fuel flow, and the load of ``load_inertia_kgm2``), ``measured`` (their
+    latest values by name) and ``n_missing_inputs`` (steps whose sample lacked one: its last
+    value is held; before any value the controller falls back, 'missing_input').
     """
 
     def __init__(self, config: MPCConfig = MPCConfig(), warm_start: bool = True):
@@ -346,10 +359,14 @@ class LTVMPC:
         self.fallback_since_s: Optional[float] = None
         self.counts = dict.fromkeys(STATUSES, 0)
         self.z: Optional[np.ndarray] = None
-        self._prev = None          # (x, u, load_w) of the previous step
-        self.load_w = np.zeros(len(STATE_NAMES))
-        self.n_load_missing = 0
+        self._prev = None          # (x, u) of the previous step
+        self.measured_w = np.zeros(len(STATE_NAMES))
+        self.measured_g = np.zeros(len(OUTPUT_NAMES))
+        self.measured: dict = {}
+        self._measured_prev: dict = {}
+        self.n_missing_inputs = 0
         self._load0_kw: Optional[float] = None
+        self._measured_names: tuple = ()     # the accepted model's inputs after the fuel
         #: The last command sent (None before the first and once released), and the samples
         #: whose measured fuel flow was used instead because it differed from it.
         self.command_kgps: Optional[float] = None
@@ -396,9 +413,15 @@ class LTVMPC:
             self.model_status = ('invalid_model', str(exc))
             return 'invalid_model'
         status, detail = plausibility(phys, self.config)
+        names = measured_input_names(model)
+        if status == 'ok' and LOAD_NAME in names and self.config.load_inertia_kgm2 > 0.0:
+            status, detail = 'invalid_model', (f'the model has {LOAD_NAME} as an input: with '
+                                               'load_inertia_kgm2 > 0 the load would count twice')
         self.model_status = (status, detail)
         self.model_t_s = t_s
         self.model = phys if status == 'ok' else None
+        if self.model is not None:
+            self._measured_names = names
         return status
 
     def reject_model(self, detail: str, status: str = 'invalid_model') -> str:
@@ -420,8 +443,8 @@ class LTVMPC:
         model, cfg = self.model, self.config
         n, d = cfg.horizon, cfg.input_delay_samples
         A, B, C, D = model.A, model.B[:, 0], model.C, model.D[:, 0]
-        w = model.f + self.w_hat + self.load_w
-        g = model.g + self.e_hat
+        w = model.f + self.w_hat + self.measured_w
+        g = model.g + self.e_hat + self.measured_g
         # x(k+d) from the input already applied.
         x_c = np.asarray(x, dtype=np.float64)
         for _ in range(d):
@@ -509,40 +532,54 @@ class LTVMPC:
 
     # ------------------------------------------------------------------ step
     def step(self, t_s: float, x, y, u_meas: float,
-             load_kw: Optional[float] = None) -> MPCResult:
+             measured: Optional[Mapping[str, float]] = None) -> MPCResult:
         """
         Decide the fuel command after the sample of time ``t_s``.
 
         ``x`` = [ng_pct, np_pct], ``y`` = [ng_pct, np_pct, p3_kpa, t44_k] and ``u_meas`` the
-        fuel flow of that sample (the input being applied); ``load_kw`` the measured load power
-        per engine at the power-turbine shaft (used with ``load_inertia_kgm2`` > 0; None = not
-        measured this sample). Returns the command or a fallback.
+        fuel flow of that sample (the input being applied); ``measured`` the sample's other
+        named values: those the model takes as inputs after the fuel flow, and ``load_kw`` (the
+        load power per engine at the power-turbine shaft) with ``load_inertia_kgm2`` > 0; one
+        missing is held at its last value. Returns the command or a fallback.
         """
-        result = self._step(t_s, x, y, u_meas, load_kw)
+        result = self._step(t_s, x, y, u_meas, measured or {})
         self.command_kgps = result.command_kgps
         return result
 
-    def _measured_load(self, load_kw: Optional[float]) -> None:
-        """Set ``load_w`` from the load's change since the first one (held when missing)."""
-        gain = self.config.load_np_pct_per_kw
-        if gain == 0.0:
-            return
-        if load_kw is None:
-            self.n_load_missing += 1
-            return
-        load_kw = as_scalar('load_kw', load_kw, 0.0, 1e5)
-        if self._load0_kw is None:
-            self._load0_kw = load_kw
-        self.load_w = np.array([0.0, gain * (load_kw - self._load0_kw)])
+    def _take_measured(self, measured: Mapping[str, float]) -> list:
+        """Validate and hold the measured disturbances needed; return those never seen."""
+        names = self._measured_names + (
+            (LOAD_NAME,) if self.config.load_inertia_kgm2 > 0.0 else ())
+        values = {name: as_scalar(name, measured[name]) for name in names if name in measured}
+        if LOAD_NAME in values:
+            as_scalar(LOAD_NAME, values[LOAD_NAME], 0.0, 1e5)
+        if len(values) < len(names):
+            self.n_missing_inputs += 1
+        self._measured_prev, self.measured = self.measured, {**self.measured, **values}
+        return [name for name in self._measured_names if name not in self.measured]
 
-    def _step(self, t_s: float, x, y, u_meas: float, load_kw: Optional[float]) -> MPCResult:
+    def _measured_terms(self, model: PhysicalLPVModel, values: Mapping[str, float]):
+        """Return the measured disturbances' terms (state, output) of ``values`` on ``model``."""
+        w, g = np.zeros(len(STATE_NAMES)), np.zeros(len(OUTPUT_NAMES))
+        if self._measured_names and all(name in values for name in self._measured_names):
+            v = np.array([values[name] for name in self._measured_names])
+            w += model.B[:, len(INPUT_NAMES):] @ v
+            g += model.D[:, len(INPUT_NAMES):] @ v
+        gain = self.config.load_np_pct_per_kw
+        if gain != 0.0 and LOAD_NAME in values:
+            if self._load0_kw is None:
+                self._load0_kw = values[LOAD_NAME]
+            w[NP_ROW] += gain * (values[LOAD_NAME] - self._load0_kw)
+        return w, g
+
+    def _step(self, t_s: float, x, y, u_meas: float, measured: Mapping[str, float]
+              ) -> MPCResult:
         cfg = self.config
         t_s = as_scalar('t_s', t_s)
         x = as_array('x', x, len(STATE_NAMES))
         y = as_array('y', y, len(OUTPUT_NAMES))
         u0 = as_scalar('u_meas', u_meas, 0.0, 0.2)
-        load_prev = self.load_w
-        self._measured_load(load_kw)
+        never_seen = self._take_measured(measured)
         if cfg.input_source == 'command' and self.command_kgps is not None:
             # What is being applied, without the sensor's noise; unless the plant is not
             # following the commands (its governor took over, a command was lost or late).
@@ -558,13 +595,26 @@ class LTVMPC:
             status, detail = 'model_timeout', (f'latest model is {t_s - self.model_t_s:.3f} s '
                                                f'old > {cfg.model_timeout_s:g} s')
             model = None
+        if model is not None and never_seen:
+            status, detail = 'missing_input', (f'the model takes {never_seen} as inputs, and '
+                                               'no sample has had them yet')
+            model = None
+        if model is not None:
+            # The measured disturbances' terms: of the last sample (the transition to this
+            # one; a value first seen now stands for its past) and of this one (prediction).
+            w_prev = self._measured_terms(model, {**self.measured, **self._measured_prev})[0]
+            self.measured_w, self.measured_g = self._measured_terms(model, self.measured)
         if self.observer is not None:
             if model is None:
                 self.observer.reset()          # restart from the measurement with a model
             else:
                 outputs = y[len(STATE_NAMES):]   # P3, T44 (y's state rows are x)
-                moved = model if not load_prev.any() else replace(model, f=model.f + load_prev)
-                x = self.observer.update(moved, x, [u0], outputs)
+                # The fuel-only model with this sample's measured terms: the filter predicts
+                # the next sample with it, and reads this one's outputs.
+                fuel_only = replace(model, B=model.B[:, :len(INPUT_NAMES)],
+                                    D=model.D[:, :len(INPUT_NAMES)], f=model.f + self.measured_w,
+                                    g=model.g + self.measured_g)
+                x = self.observer.update(fuel_only, x, [u0], outputs)
                 y = np.concatenate((x, outputs))
         prev, self._prev = self._prev, (x.copy(), u0)
         if model is None:
@@ -572,9 +622,9 @@ class LTVMPC:
         # Disturbance estimates (offset-free MPC): one-step state residual, output residual.
         gain = np.array([cfg.ng_disturbance_gain, cfg.disturbance_gain])
         if prev is not None:
-            w_raw = x - (model.A @ prev[0] + model.B[:, 0] * prev[1] + model.f + load_prev)
+            w_raw = x - (model.A @ prev[0] + model.B[:, 0] * prev[1] + model.f + w_prev)
             self.w_hat += gain * (w_raw - self.w_hat)
-        e_raw = y - (model.C @ x + model.D[:, 0] * u0 + model.g)
+        e_raw = y - (model.C @ x + model.D[:, 0] * u0 + model.g + self.measured_g)
         self.e_hat += cfg.output_disturbance_gain * (e_raw - self.e_hat)
         P, q, A, low, high, gains, const = self._qp(x, u0)
         try:

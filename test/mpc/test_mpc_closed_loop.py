@@ -15,11 +15,15 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
 from lpv_ident.evaluation.dynamics import discrete_plant_model
+from lpv_ident.identification.config import PRODUCT_RANGES
 from lpv_ident.identification.mlos_elm import MLOSELM
-from lpv_ident.mpc.closed_loop import identification_flight, identifier_config, run_loop
+from lpv_ident.mpc.closed_loop import (identification_flight, identifier_config,
+                                       identifier_inputs, LOAD_INPUT_RADIUS, LOAD_RANGE_KW,
+                                       run_loop, with_load_input)
 from lpv_ident.mpc.ltv_mpc import LTVMPC, MPCConfig
 from lpv_ident.ros import model_codec
 from lpv_ident.ros.mpc_training import save_trained_state
+from lpv_ident.utils.validation import InputError
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -92,6 +96,46 @@ def test_under_noise_the_rate_limit_holds_on_what_is_sent(scenario, trained):
         violations[source] = fig['wf_rate_violations']
     assert violations['command'] == 0
     assert violations['measured'] > 30          # of 600 samples
+
+
+def test_with_the_load_as_input_product_mode_learns_a_stable_np_mode_under_feedback():
+    """
+    The MPC's identification flight (PI on np, fuel dither, speeds 0-30 m/s), product mode.
+
+    Fuel alone: the PI's fuel follows the load, and the model learns the load's effect as
+    the fuel's, an unstable NP mode (+2.5 1/s measured). With the load as second input the
+    NP mode is the power turbine's near-integrator and the model is trusted.
+    """
+    settings = identifier_config(mode='product', delta_pct=0.005, range_min=PRODUCT_RANGES[0],
+                                 range_max=PRODUCT_RANGES[1])
+    poles = {}
+    for name, config in (('fuel', settings), ('fuel and load', with_load_input(settings))):
+        identifier = MLOSELM(config)
+        identification_flight(identifier, 0.0)
+        model = identifier.model
+        poles[name] = np.log(np.abs(np.linalg.eigvals(model.to_physical().A))) / 0.02
+        if name == 'fuel and load':
+            assert model.input_names == ('wf_kgps', 'load_kw') and model.health.valid
+            assert model.to_physical().B[1, 1] < 0.0        # more load, np falls
+    assert max(poles['fuel']) > 0.5, poles                 # 1/s
+    assert max(poles['fuel and load']) < 0.05, poles
+
+
+def test_with_load_input_inserts_the_load_after_the_fuel():
+    config = identifier_config()
+    loaded = with_load_input(config)
+    assert loaded.input_names == ('wf_kgps', 'load_kw')
+    at = len(config.state_names) + len(config.input_names)
+    assert loaded.range_min[at] == LOAD_RANGE_KW[0] and loaded.range_max[at] == LOAD_RANGE_KW[1]
+    assert loaded.range_min[:at] + loaded.range_min[at + 1:] == tuple(config.range_min)
+    assert len(loaded.hidden_per_group) == len(config.hidden_per_group) + 1
+    assert loaded.max_spectral_radius == LOAD_INPUT_RADIUS
+    assert with_load_input(loaded) == loaded
+    with pytest.raises(InputError, match='no input'):
+        identifier_inputs(MLOSELM(config.replace(input_names=('wf_kgps', 'igv_deg'),
+                                                 hidden_per_group=(2, 2, 2, 2),
+                                                 range_min=loaded.range_min,
+                                                 range_max=loaded.range_max)), 0.05, 560.0)
 
 
 def test_under_noise_a_measured_load_beats_the_governor(scenario, trained):
@@ -253,15 +297,15 @@ def test_mpc_node_takes_the_load_from_the_sample(trained):
     reference.set_model(model_codec.decode_model(message, allow_non_finite=True), 0.02)
     expected = [reference.step(0.02 * k, [v['ng_pct'], v['np_pct']],
                                [v['ng_pct'], v['np_pct'], v['p3_kpa'], v['t44_k']],
-                               v['wf_kgps'], v.get('load_kw')).command_kgps
+                               v['wf_kgps'], v).command_kgps
                 for k, v in enumerate(samples, start=1)]
-    assert reference.n_load_missing == 3 and reference.load_w[1] < 0.0
+    assert reference.n_missing_inputs == 3 and reference.measured_w[1] < 0.0
     with mpc_node(message, 'load_inertia_kgm2:=0.781') as (
             probe, _, _, publish, commands, diagnostics):
         for k, values in enumerate(samples, start=1):
             publish(k, values)
         assert [c.data for c in commands] == expected
-        probe.spin_until(lambda: diagnostics_value(diagnostics, 'load_missing') == '3', 10.0,
+        probe.spin_until(lambda: diagnostics_value(diagnostics, 'missing_inputs') == '3', 10.0,
                          'three samples without a load counted')
         assert diagnostics_value(diagnostics, 'bad_samples') == '0'
 

@@ -3,7 +3,7 @@
 from dataclasses import replace
 from pathlib import Path
 
-from lpv_ident.identification.lpv_model import PhysicalLPVModel
+from lpv_ident.identification.lpv_model import LPVModel, PhysicalLPVModel
 from lpv_ident.mpc.ltv_mpc import (as_physical, GPS_PER_KGPS, LTVMPC, MPCConfig, NODE_NAME,
                                    plausibility)
 from lpv_ident.utils.params_file import load_ros_parameters
@@ -417,7 +417,8 @@ def load_loop(steps: int = 300, noise: float = 0.0, plant_load: bool = True, **c
         y = model.step(x, [u])[1]
         n = noise * rng.uniform(-1.0, 1.0, 5)
         mpc.set_model(model, 0.02 * k)
-        result = mpc.step(0.02 * k, x * (1 + n[:2]), y * (1 + n[:4]), u, load * (1 + n[4]))
+        result = mpc.step(0.02 * k, x * (1 + n[:2]), y * (1 + n[:4]), u,
+                          {'load_kw': load * (1 + n[4])})
         nps.append(x[1])
         x = model.step(x, [u])[0] + [0.0, e_load * (load - LOAD_KW)]
         u = result.command_kgps
@@ -437,11 +438,11 @@ def test_a_measured_load_step_moves_the_fuel_before_np_sags():
     mpc, with_load = load_loop(disturbance_gain=0.05)
     _, without = load_loop(disturbance_gain=0.05, load_inertia_kgm2=0.0)
     np.testing.assert_allclose(mpc.w_hat, 0.0, atol=1e-9)   # the load explains the np change
-    assert mpc.load_w[1] == pytest.approx(mpc.config.load_np_pct_per_kw * LOAD_STEP_KW)
+    assert mpc.measured_w[1] == pytest.approx(mpc.config.load_np_pct_per_kw * LOAD_STEP_KW)
     dip, dip_without = (np.max(np.abs(v - 100.0)) for v in (with_load, without))
     assert dip < 0.35 * dip_without
     # The two samples before a command can act (input delay) are all that is left.
-    assert dip < 2.5 * abs(mpc.load_w[1])
+    assert dip < 2.5 * abs(mpc.measured_w[1])
 
 
 def test_a_measured_load_under_noise_with_the_filtered_start():
@@ -453,18 +454,69 @@ def test_a_measured_load_under_noise_with_the_filtered_start():
 def test_a_missing_load_is_held_and_counted_and_a_bad_one_refused():
     mpc = LTVMPC(MPCConfig(load_inertia_kgm2=ROTOR_J))
     mpc.set_model(plant(), 0.0)
-    mpc.step(0.0, X0, Y0, U0, LOAD_KW)
-    mpc.step(0.02, X0, Y0, U0, LOAD_KW + LOAD_STEP_KW)
-    held = mpc.load_w.copy()
+    mpc.step(0.0, X0, Y0, U0, {'load_kw': LOAD_KW})
+    mpc.step(0.02, X0, Y0, U0, {'load_kw': LOAD_KW + LOAD_STEP_KW})
+    held = mpc.measured_w.copy()
     mpc.step(0.04, X0, Y0, U0)                      # no load in this sample: the last is held
-    np.testing.assert_array_equal(mpc.load_w, held)
-    assert mpc.n_load_missing == 1 and held[1] < 0.0
+    np.testing.assert_array_equal(mpc.measured_w, held)
+    assert mpc.n_missing_inputs == 1 and held[1] < 0.0
     counts = dict(mpc.counts)
     for bad in (float('nan'), -1.0):
         with pytest.raises(InputError, match='load_kw'):
-            mpc.step(0.06, X0, Y0, U0, bad)
-    assert mpc.counts == counts and mpc.n_load_missing == 1
-    np.testing.assert_array_equal(mpc.load_w, held)
+            mpc.step(0.06, X0, Y0, U0, {'load_kw': bad})
+    assert mpc.counts == counts and mpc.n_missing_inputs == 1
+    np.testing.assert_array_equal(mpc.measured_w, held)
     off = controller()                               # without an inertia the load is unused
     off.step(0.0, X0, Y0, U0)
-    assert off.n_load_missing == 0 and not off.load_w.any()
+    assert off.n_missing_inputs == 0 and not off.measured_w.any()
+
+
+def load_input_model(e_load: float) -> LPVModel:
+    """:func:`plant` with the load (kW, trimmed at LOAD_KW) as a second input of np's row."""
+    base = plant()
+    B = np.hstack([base.B, [[0.0], [e_load]]])
+    D = np.hstack([base.D, np.zeros((4, 1))])
+    f = base.f - B[:, 1] * LOAD_KW
+    physical = PhysicalLPVModel(base.A, B, base.C, D, f, base.g)
+    # The MPC reads names and the physical model; the normalized matrices are not used.
+    return LPVModel(0, 0.0, X0[0], 0.0, base.A, B, base.C, D, ('ng_pct', 'np_pct'),
+                    ('wf_kgps', 'load_kw'), ('p3_kpa', 't44_k'), None, physical=physical)
+
+
+def test_a_model_with_the_load_as_input_holds_the_measured_load_over_the_horizon():
+    e_load = MPCConfig(load_inertia_kgm2=ROTOR_J).load_np_pct_per_kw
+    model = load_input_model(e_load)
+    mpc = LTVMPC(MPCConfig(disturbance_gain=0.05))
+    assert mpc.set_model(model, 0.0) == 'ok'
+    x, u = X0.copy(), U0
+    nps = []
+    for k in range(300):
+        load = LOAD_KW + (LOAD_STEP_KW if k >= 50 else 0.0)
+        y = model.physical.step(x, [u, load])[1]
+        mpc.set_model(model, 0.02 * k)
+        u_next = mpc.step(0.02 * k, x, y, u, {'load_kw': load}).command_kgps
+        nps.append(x[1])
+        x = model.physical.step(x, [u, load])[0]
+        u = u_next
+    np.testing.assert_allclose(mpc.w_hat, 0.0, atol=1e-9)   # the model explains every move
+    np.testing.assert_allclose(mpc.measured_w, model.physical.B[:, 1] * LOAD_KW
+                               + [0.0, e_load * LOAD_STEP_KW])
+    # The same dip as the physical load term on the fuel-only model (the same plant).
+    _, physical_term = load_loop(disturbance_gain=0.05)
+    np.testing.assert_allclose(np.array(nps), physical_term, atol=1e-9)
+
+
+def test_a_model_input_never_measured_falls_back_and_the_load_is_not_counted_twice():
+    model = load_input_model(-5e-4)
+    mpc = LTVMPC(MPCConfig())
+    assert mpc.set_model(model, 0.0) == 'ok'
+    result = mpc.step(0.0, X0, Y0, U0)                   # no load yet: nothing to hold
+    assert result.status == 'missing_input' and 'load_kw' in result.detail
+    assert mpc.step(0.02, X0, Y0, U0, {'load_kw': LOAD_KW}).status == 'ok'
+    assert mpc.step(0.04, X0, Y0, U0).status == 'ok'     # held from now on, and counted
+    assert mpc.n_missing_inputs == 2 and mpc.measured == {'load_kw': LOAD_KW}
+    both = LTVMPC(MPCConfig(load_inertia_kgm2=ROTOR_J))
+    assert both.set_model(model, 0.0) == 'invalid_model'
+    assert 'count twice' in both.model_status[1]
+    with pytest.raises(InputError, match='inputs must be'):
+        as_physical(replace(model, input_names=('load_kw', 'wf_kgps')))

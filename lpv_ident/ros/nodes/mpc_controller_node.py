@@ -8,9 +8,10 @@ namespaces and remapping work):
 
 - subscribes ``model`` (std_msgs/Float64MultiArray, reliable, transient local): the latest
   LPV model; ``sample`` (sensor_msgs/JointState, reliable): the engine sample, named values
-  ``ng_pct``, ``np_pct``, ``p3_kpa``, ``t44_k``, ``wf_kgps`` and, read when
-  ``load_inertia_kgm2`` > 0, ``load_kw`` (the load power per engine, a measured disturbance;
-  a sample without it holds the last one, counted as ``load_missing``), stamped with the
+  ``ng_pct``, ``np_pct``, ``p3_kpa``, ``t44_k``, ``wf_kgps`` and the measured disturbances:
+  the model's inputs after ``wf_kgps`` (e.g. ``load_kw`` from an identifier with
+  ``input_names: [wf_kgps, load_kw]``) and, with ``load_inertia_kgm2`` > 0, ``load_kw``; a
+  sample without one holds its last value (counted as ``missing_inputs``), stamped with the
   sample time;
 - publishes ``fuel_command`` (std_msgs/Float64, kg/s) once per sample while the controller
   solves or holds a safe command, nothing once it has released the plant (the simulator's
@@ -120,8 +121,7 @@ class MPCControllerNode(Node):
             self.pending_model = None
         ng, np_pct, p3, t44, wf = (values[name] for name in SIGNALS)
         try:
-            result = self.mpc.step(t_s, [ng, np_pct], [ng, np_pct, p3, t44], wf,
-                                   values.get('load_kw'))
+            result = self.mpc.step(t_s, [ng, np_pct], [ng, np_pct, p3, t44], wf, values)
         except InputError as exc:
             self.n_bad_samples += 1
             self.last_error = f'sample rejected: {exc}'
@@ -152,7 +152,7 @@ class MPCControllerNode(Node):
                   'model_k': self.model_k, 'commands_published': self.n_commands,
                   'bad_samples': self.n_bad_samples, 'last_error': self.last_error,
                   'input_mismatches': mpc.n_input_mismatches,
-                  'load_missing': mpc.n_load_missing,
+                  'missing_inputs': mpc.n_missing_inputs,
                   'qp_p50_ms': f'{np.percentile(timed, 50) * 1e3:.3f}' if timed.size else '',
                   'qp_p99_ms': f'{np.percentile(timed, 99) * 1e3:.3f}' if timed.size else ''}
         values.update({f'count.{name}': count for name, count in mpc.counts.items()})
