@@ -22,7 +22,13 @@ np), ng ``ng_disturbance_gain`` (0: an ng residual is model error, and feeding i
 fuel flow chatter once a T44 limit is active), outputs ``output_disturbance_gain`` (0.3, for the
 same reason through the fuel-to-T44 feed-through D).
 
-Measured load (``load_inertia_kgm2`` J > 0, the load power per engine at the power-turbine
+Measured disturbances as model inputs: a model whose inputs go on after ``wf_kgps`` (e.g. an
+identifier with ``input_names: [wf_kgps, load_kw]``) has B = [b | B_d], D = [d | D_d]; the
+extra inputs are not decided but measured: their values v(k) of the sample (``measured`` of
+:meth:`LTVMPC.step`) are held over the horizon, ``f + B_d v(k)`` and ``g + D_d v(k)``, and the
+residual ``w_hat`` is taken with v(k-1).
+
+Measured load without a model input (``load_inertia_kgm2`` J > 0, the load power per engine at the power-turbine
 shaft L given to :meth:`LTVMPC.step`): its change since the first sample enters np's
 equation as a measured disturbance, held over the horizon, ``f + w_hat + e_L (L(k) - L(0))``
 with ``e_L = -1e5 (30/pi)^2 T / (J n_r^2)`` % per kW (the power balance dn/dt = (30/pi)^2 dP /
