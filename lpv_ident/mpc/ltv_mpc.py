@@ -28,8 +28,8 @@ extra inputs are not decided but measured: their values v(k) of the sample (``me
 :meth:`LTVMPC.step`) are held over the horizon, ``f + B_d v(k)`` and ``g + D_d v(k)``, and the
 residual ``w_hat`` is taken with v(k-1).
 
-Measured load without a model input (``load_inertia_kgm2`` J > 0, the load power per engine at the power-turbine
-shaft L given to :meth:`LTVMPC.step`): its change since the first sample enters np's
+Measured load without a model input (``load_inertia_kgm2`` J > 0, the load power per engine
+at the power-turbine shaft L in ``measured``): its change since the first sample enters np's
 equation as a measured disturbance, held over the horizon, ``f + w_hat + e_L (L(k) - L(0))``
 with ``e_L = -1e5 (30/pi)^2 T / (J n_r^2)`` % per kW (the power balance dn/dt = (30/pi)^2 dP /
 (J n) at the rated speed n_r: seed Eq. 2 with the factor in the numerator), so the fuel moves
