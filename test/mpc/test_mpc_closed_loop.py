@@ -11,6 +11,7 @@ import copy
 from dataclasses import replace
 import importlib.util
 import math
+from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
@@ -119,6 +120,16 @@ def test_with_the_load_as_input_product_mode_learns_a_stable_np_mode_under_feedb
             assert model.to_physical().B[1, 1] < 0.0        # more load, np falls
     assert max(poles['fuel']) > 0.5, poles                 # 1/s
     assert max(poles['fuel and load']) < 0.05, poles
+
+
+def test_the_load_input_overlay_file_is_with_load_input_of_the_shipped_file():
+    from lpv_ident.identification.config import IdentifierConfig
+    from lpv_ident.utils.params_file import load_ros_parameters
+    config_dir = Path(__file__).resolve().parents[2] / 'config'
+    params = load_ros_parameters(config_dir / 'identifier.yaml', 'identifier')
+    params.update(load_ros_parameters(config_dir / 'identifier_load_input.yaml', 'identifier'))
+    assert IdentifierConfig.from_dict(params) == with_load_input(
+        IdentifierConfig.from_yaml(config_dir / 'identifier.yaml'))
 
 
 def test_with_load_input_inserts_the_load_after_the_fuel():
