@@ -98,6 +98,8 @@ def main() -> None:
     parser.add_argument('--seed', type=int, default=0, help='noise seed')
     args = parser.parse_args()
     mode = args.mode or ('product' if args.noise else 'paper')
+    if args.load_feed_forward and args.load_input:
+        parser.error('--load-feed-forward and --load-input count the load twice; give one')
     changes = parse_changes(args.set)
     if args.load_feed_forward:
         sim = EngineSimulator(SimulatorConfig())

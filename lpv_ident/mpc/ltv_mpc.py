@@ -561,7 +561,9 @@ class LTVMPC:
             as_scalar(LOAD_NAME, values[LOAD_NAME], 0.0, 1e5)
         if len(values) < len(names):
             self.n_missing_inputs += 1
-        self._measured_prev, self.measured = self.measured, {**self.measured, **values}
+        # Only what is in use is held: an input a later model takes again starts unseen.
+        held = {name: value for name, value in self.measured.items() if name in names}
+        self._measured_prev, self.measured = held, {**held, **values}
         return [name for name in self._measured_names if name not in self.measured]
 
     def _measured_terms(self, model: PhysicalLPVModel, values: Mapping[str, float]):

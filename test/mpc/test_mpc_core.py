@@ -404,14 +404,14 @@ def load_loop(steps: int = 300, noise: float = 0.0, plant_load: bool = True, **c
 
     The load steps by LOAD_STEP_KW at sample 50; the controller gets the load with the
     sample (``load_kw``; uniform noise of ``noise`` on every reading). Returns (controller,
-    true np).
+    true np, the np residual w_hat of every step).
     """
     mpc = LTVMPC(MPCConfig(**{'load_inertia_kgm2': ROTOR_J, **changes}))
     e_load = MPCConfig(load_inertia_kgm2=ROTOR_J).load_np_pct_per_kw
     rng = np.random.default_rng(3)
     model = plant()
     x, u = X0.copy(), U0
-    nps = []
+    nps, residuals = [], []
     for k in range(steps):
         load = LOAD_KW + (LOAD_STEP_KW if k >= 50 else 0.0)
         y = model.step(x, [u])[1]
@@ -420,9 +420,10 @@ def load_loop(steps: int = 300, noise: float = 0.0, plant_load: bool = True, **c
         result = mpc.step(0.02 * k, x * (1 + n[:2]), y * (1 + n[:4]), u,
                           {'load_kw': load * (1 + n[4])})
         nps.append(x[1])
+        residuals.append(mpc.w_hat[1])
         x = model.step(x, [u])[0] + [0.0, e_load * (load - LOAD_KW)]
         u = result.command_kgps
-    return mpc, np.array(nps)
+    return mpc, np.array(nps), np.array(residuals)
 
 
 def test_the_load_coefficient_is_the_power_balance():
@@ -435,9 +436,11 @@ def test_the_load_coefficient_is_the_power_balance():
 
 def test_a_measured_load_step_moves_the_fuel_before_np_sags():
     """The load in the prediction: the residual stays zero and np dips 3x less (slow w_hat)."""
-    mpc, with_load = load_loop(disturbance_gain=0.05)
-    _, without = load_loop(disturbance_gain=0.05, load_inertia_kgm2=0.0)
-    np.testing.assert_allclose(mpc.w_hat, 0.0, atol=1e-9)   # the load explains the np change
+    mpc, with_load, residuals = load_loop(disturbance_gain=0.05)
+    _, without, _ = load_loop(disturbance_gain=0.05, load_inertia_kgm2=0.0)
+    # The load explains the np change at every step (a residual taken with this sample's
+    # load instead of the last one's would show the step: 5e-4 points at sample 51).
+    assert np.max(np.abs(residuals)) < 1e-10
     assert mpc.measured_w[1] == pytest.approx(mpc.config.load_np_pct_per_kw * LOAD_STEP_KW)
     dip, dip_without = (np.max(np.abs(v - 100.0)) for v in (with_load, without))
     assert dip < 0.35 * dip_without
@@ -446,8 +449,8 @@ def test_a_measured_load_step_moves_the_fuel_before_np_sags():
 
 
 def test_a_measured_load_under_noise_with_the_filtered_start():
-    _, with_load = load_loop(600, 0.002, state_estimate='filtered')
-    _, without = load_loop(600, 0.002, state_estimate='filtered', load_inertia_kgm2=0.0)
+    _, with_load, _ = load_loop(600, 0.002, state_estimate='filtered')
+    _, without, _ = load_loop(600, 0.002, state_estimate='filtered', load_inertia_kgm2=0.0)
     assert np.max(np.abs(with_load - 100.0)) < 0.5 * np.max(np.abs(without - 100.0))
 
 
@@ -489,20 +492,21 @@ def test_a_model_with_the_load_as_input_holds_the_measured_load_over_the_horizon
     mpc = LTVMPC(MPCConfig(disturbance_gain=0.05))
     assert mpc.set_model(model, 0.0) == 'ok'
     x, u = X0.copy(), U0
-    nps = []
+    nps, residual = [], 0.0
     for k in range(300):
         load = LOAD_KW + (LOAD_STEP_KW if k >= 50 else 0.0)
         y = model.physical.step(x, [u, load])[1]
         mpc.set_model(model, 0.02 * k)
         u_next = mpc.step(0.02 * k, x, y, u, {'load_kw': load}).command_kgps
+        residual = max(residual, abs(mpc.w_hat[1]))
         nps.append(x[1])
         x = model.physical.step(x, [u, load])[0]
         u = u_next
-    np.testing.assert_allclose(mpc.w_hat, 0.0, atol=1e-9)   # the model explains every move
+    assert residual < 1e-10                     # the model explains every move, every step
     np.testing.assert_allclose(mpc.measured_w, model.physical.B[:, 1] * LOAD_KW
                                + [0.0, e_load * LOAD_STEP_KW])
     # The same dip as the physical load term on the fuel-only model (the same plant).
-    _, physical_term = load_loop(disturbance_gain=0.05)
+    _, physical_term, _ = load_loop(disturbance_gain=0.05)
     np.testing.assert_allclose(np.array(nps), physical_term, atol=1e-9)
 
 
@@ -515,6 +519,13 @@ def test_a_model_input_never_measured_falls_back_and_the_load_is_not_counted_twi
     assert mpc.step(0.02, X0, Y0, U0, {'load_kw': LOAD_KW}).status == 'ok'
     assert mpc.step(0.04, X0, Y0, U0).status == 'ok'     # held from now on, and counted
     assert mpc.n_missing_inputs == 2 and mpc.measured == {'load_kw': LOAD_KW}
+    # A fuel-only model in between: the load is no longer held, and taken again only when
+    # measured again (not the value of before the switch).
+    assert mpc.set_model(plant(), 0.06) == 'ok'
+    mpc.step(0.06, X0, Y0, U0, {'load_kw': LOAD_KW + 200.0})
+    assert mpc.measured == {}
+    assert mpc.set_model(model, 0.08) == 'ok'
+    assert mpc.step(0.08, X0, Y0, U0).status == 'missing_input'
     both = LTVMPC(MPCConfig(load_inertia_kgm2=ROTOR_J))
     assert both.set_model(model, 0.0) == 'invalid_model'
     assert 'count twice' in both.model_status[1]
