@@ -85,10 +85,10 @@ def identifier_inputs(identifier: MLOSELM, wf_kgps: float, load_kw: float) -> li
     return [values[name] for name in identifier.config.input_names]
 
 
-def load_sensor(noise: bool, seed: int) -> Optional[MeasurementNoise]:
-    """Return the load reading's 0.2 % noise (its own seeded stream), or None."""
-    return MeasurementNoise(SimulatorConfig().noise_magnitude, (seed + 2) % 2 ** 63, 1) if (
-        noise) else None
+def load_sensor(config: SimulatorConfig) -> Optional[MeasurementNoise]:
+    """Return the load reading's noise of a flight (its own seeded stream), None if noise-free."""
+    return MeasurementNoise(config.noise_magnitude, (config.seed + 2) % 2 ** 63, 1) if (
+        config.noise) else None
 
 
 def read_load(sample, sensor: Optional[MeasurementNoise]) -> float:
@@ -111,7 +111,7 @@ def identification_flight(identifier: MLOSELM, altitude_m: float, seed: int = 0,
                                           noise=bool(noise), seed=int(seed)), scenario)
     rng = np.random.default_rng(seed)
     sample = sim.current
-    sensor = load_sensor(noise, seed)
+    sensor = load_sensor(sim.config)
     wf_trim = sample.wf_kgps
     integral = 0.0
     k = k0
@@ -182,11 +182,10 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
     ``cold_baseline`` runs a second, cold-started controller on the same inputs (its commands
     unused) and records its solve times: the same QPs solved without warm start. ``noise``
     puts 0.2 % measurement noise (seed ``seed``) on everything the identifier, the MPC and the
-    governor see (the MPC's load power too, used when ``mpc_config.load_inertia_kgm2`` > 0;
-    the governor's load demand stays exact, as in the simulator); the traces and figures stay
-    the true values. ``governor_config`` is the
-    simulator's governor (e.g. without its load-demand feed-forward); ``profile`` a flight to
-    fly instead of ``scenario`` (e.g. a tuning flight).
+    governor see (the load power too, which the MPC and the identifier may take; the
+    governor's load demand stays exact, as in the simulator); the traces and figures stay the
+    true values. ``governor_config`` is the simulator's governor (e.g. without its load-demand
+    feed-forward); ``profile`` a flight to fly instead of ``scenario`` (e.g. a tuning flight).
     """
     sim_cfg = SimulatorConfig(altitude_m=altitude_m, scenario=scenario,
                               mode='governor' if controller == 'governor' else 'external',
@@ -197,7 +196,7 @@ def run_loop(altitude_m: float = 0.0, controller: str = 'mpc',
     mpc = LTVMPC(mpc_config) if controller == 'mpc' else None
     cold = LTVMPC(mpc_config, warm_start=False) if cold_baseline and mpc else None
     rows = np.zeros((n + 1, 9))
-    sensor = load_sensor(noise, seed)
+    sensor = load_sensor(sim_cfg)
     sample = sim.current
     k = k0
     counts: Dict[str, int] = {}

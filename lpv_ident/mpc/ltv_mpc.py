@@ -81,6 +81,8 @@ STATE_ESTIMATES = ('measured', 'filtered')
 GPS_PER_KGPS = 1000.0
 #: The sample's load power per engine at the power-turbine shaft (``load_inertia_kgm2``).
 LOAD_NAME = 'load_kw'
+#: Allowed range of a measured value by name (the load power, kW); others need only be finite.
+MEASURED_BOUNDS = {LOAD_NAME: (0.0, 1e5)}
 STATUSES = ('ok', 'no_model', 'model_timeout', 'invalid_model', 'untrusted_model',
             'non_finite_model', 'unstable_model', 'implausible_gain', 'missing_input',
             'qp_failed', 'released')
@@ -556,9 +558,8 @@ class LTVMPC:
         """Validate and hold the measured disturbances needed; return those never seen."""
         names = self._measured_names + (
             (LOAD_NAME,) if self.config.load_inertia_kgm2 > 0.0 else ())
-        values = {name: as_scalar(name, measured[name]) for name in names if name in measured}
-        if LOAD_NAME in values:
-            as_scalar(LOAD_NAME, values[LOAD_NAME], 0.0, 1e5)
+        values = {name: as_scalar(name, measured[name], *MEASURED_BOUNDS.get(name, ()))
+                  for name in names if name in measured}
         if len(values) < len(names):
             self.n_missing_inputs += 1
         # Only what is in use is held: an input a later model takes again starts unseen.
