@@ -24,7 +24,9 @@ a ceiling check of the controller itself (the identifier still runs, its models 
 ``--load-feed-forward`` gives the MPC the load power per engine as a measured disturbance
 (``load_inertia_kgm2`` and ``np_rated_rpm`` of the simulator's rotor and engine);
 ``--load-input`` makes it a second input of the identified model instead
-(:func:`lpv_ident.mpc.closed_loop.with_load_input`), which the MPC holds over its horizon.
+(:func:`lpv_ident.mpc.closed_loop.with_load_input`), which the MPC holds over its horizon;
+``--identifier-set name=value`` changes an identifier setting (e.g. ``estimator=ls``: with
+``--load-input`` the identifier of :func:`lpv_ident.mpc.closed_loop.for_mpc_loop`).
 ``--tuning-flight i`` flies the speed profile of tuning flight i
 (:data:`lpv_ident.evaluation.tuning.TUNING_FLIGHTS`, at each ``--altitudes``) instead of
 Figure 3, and ``--seed`` sets the noise seed (0): MPC settings are chosen there, never on the
@@ -34,7 +36,7 @@ load_feed_forward=False)``, feedback only, as the MPC is).
 
 Run: ``.venv/bin/python bench/bench_mpc.py [--altitudes 0 2000 4000] [--duration 0]
 [--noise] [--mode paper|product] [--oracle] [--set name=value ...] [--load-feed-forward]
-[--load-input] [--tuning-flight i] [--seed s]``.
+[--load-input] [--identifier-set name=value ...] [--tuning-flight i] [--seed s]``.
 """
 
 import argparse
@@ -55,6 +57,7 @@ from lpv_ident.identification.mlos_elm import MLOSELM  # noqa: E402
 from lpv_ident.mpc.closed_loop import (identification_flight, identifier_config,  # noqa: E402
                                        run_loop, with_load_input)
 from lpv_ident.mpc.ltv_mpc import MPCConfig  # noqa: E402
+from lpv_ident.utils.validation import InputError  # noqa: E402
 import numpy as np  # noqa: E402
 
 TARGET_RATIO = 0.5
@@ -92,6 +95,8 @@ def main() -> None:
                         help="the simulator rotor's load as a measured disturbance of the MPC")
     parser.add_argument('--load-input', action='store_true',
                         help="the load power as the identified model's second input")
+    parser.add_argument('--identifier-set', nargs='*', default=[], metavar='NAME=VALUE',
+                        help='identifier setting changes (e.g. estimator=ls)')
     parser.add_argument('--tuning-flight', type=int, default=None,
                         choices=range(len(TUNING_FLIGHTS)),
                         help="fly this tuning flight's speed profile instead of Figure 3")
@@ -100,13 +105,23 @@ def main() -> None:
     mode = args.mode or ('product' if args.noise else 'paper')
     if args.load_feed_forward and args.load_input:
         parser.error('--load-feed-forward and --load-input count the load twice; give one')
-    changes = parse_changes(args.set)
+    try:
+        changes = parse_changes(args.set)
+    except InputError as error:
+        parser.error(str(error))
     if args.load_feed_forward:
         sim = EngineSimulator(SimulatorConfig())
         changes.update(load_inertia_kgm2=sim.rotor.inertia_per_engine_kgm2,
                        np_rated_rpm=sim.engine.params.np_design_rpm)
         args.set.append(f'load_inertia_kgm2={changes["load_inertia_kgm2"]:.4g}')
-    config = MPCConfig.from_dict(changes)   # unknown names refused
+    try:                                      # unknown names and bad values refused
+        config = MPCConfig.from_dict(changes)
+        settings = identifier_config(**{**mode_settings(mode),
+                                        **parse_changes(args.identifier_set)})
+    except InputError as error:
+        parser.error(str(error))
+    if args.load_input:
+        settings = with_load_input(settings)
     flight = ('Figure 3' if args.tuning_flight is None
               else f'tuning flight {args.tuning_flight}')
     print(f'{flight} scenario, noise seed {args.seed}, MPC N = {config.horizon}, sample '
@@ -114,7 +129,8 @@ def main() -> None:
           f'{"0.2 % noise on every sensor" if args.noise else "noise-free"}, identifier '
           f'{mode} mode{" with the load as input" if args.load_input else ""}'
           f'{", MPC on the plant linearization (oracle)" if args.oracle else ""}'
-          f'{", " + " ".join(args.set) if args.set else ""}')
+          f'{", " + " ".join(args.set) if args.set else ""}'
+          f'{", identifier " + " ".join(args.identifier_set) if args.identifier_set else ""}')
     header = ('altitude_m', 'controller', 'np_max_dev_pct', 'np_rms_dev_pct', 'violations',
               'fuel_kg', 'governor_samples', 'qp_p50_ms', 'qp_p99_ms', 'cold_p50_ms',
               'cold_p99_ms')
@@ -129,8 +145,7 @@ def main() -> None:
         feedback_only = run_loop(altitude, 'governor', config, args.duration,
                                  governor_config=GovernorConfig(load_feed_forward=False),
                                  **flown).figures(config)
-        settings = identifier_config(**mode_settings(mode))
-        identifier = MLOSELM(with_load_input(settings) if args.load_input else settings)
+        identifier = MLOSELM(settings)
         k = identification_flight(identifier, altitude, seed=args.seed, noise=args.noise)
         wall = time.perf_counter()
         oracle = (discrete_plant_model(altitude, 0.0, config.sample_period_s) if args.oracle

@@ -41,6 +41,8 @@ FLIGHT_TIME_S = tuple(8.0 * i for i in range(len(FLIGHT_SPEED_MPS)))
 LOAD_RANGE_KW = (300.0, 900.0)
 #: Health limit of A's spectral radius with the load as input (radius 1 = an integrator).
 LOAD_INPUT_RADIUS = 1.01
+#: Estimator of the identifier inside an MPC loop (:func:`for_mpc_loop`).
+FEEDBACK_ESTIMATOR = 'ls'
 
 
 def identifier_config(path: Optional[str] = None, **changes) -> IdentifierConfig:
@@ -74,6 +76,19 @@ def with_load_input(config: IdentifierConfig) -> IdentifierConfig:
                           range_max=inserted(config.range_max, LOAD_RANGE_KW[1]),
                           max_spectral_radius=max(config.max_spectral_radius,
                                                   LOAD_INPUT_RADIUS))
+
+
+def for_mpc_loop(config: IdentifierConfig) -> IdentifierConfig:
+    """
+    Return ``config`` as the identifier whose models feed an MPC controlling the engine.
+
+    The load power as a second input (:func:`with_load_input`) and least squares
+    (``estimator`` FEEDBACK_ESTIMATOR): under the MPC's feedback with 0.2 % noise, the
+    instrumental variables of the default 'auto' estimator gave models with a complex pair
+    of poles in place of the NG and NP modes, and the loop was lost within 22-106 s on the
+    tuning flights; least squares kept real, stable modes and every model in use (docs/mpc.md).
+    """
+    return with_load_input(config).replace(estimator=FEEDBACK_ESTIMATOR)
 
 
 def identifier_inputs(identifier: MLOSELM, wf_kgps: float, load_kw: float) -> list:

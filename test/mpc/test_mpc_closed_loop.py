@@ -16,11 +16,13 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from lpv_ident.engine.simulator import EngineSimulator, SimulatorConfig
 from lpv_ident.evaluation.dynamics import discrete_plant_model
+from lpv_ident.evaluation.tuning import TUNING_FLIGHTS, tuning_profile
 from lpv_ident.identification.config import PRODUCT_RANGES
 from lpv_ident.identification.mlos_elm import MLOSELM
-from lpv_ident.mpc.closed_loop import (identification_flight, identifier_config,
-                                       identifier_inputs, LOAD_INPUT_RADIUS, LOAD_RANGE_KW,
-                                       run_loop, with_load_input)
+from lpv_ident.mpc.closed_loop import (FEEDBACK_ESTIMATOR, for_mpc_loop, identification_flight,
+                                       identifier_config, identifier_inputs,
+                                       LOAD_INPUT_RADIUS, LOAD_RANGE_KW, run_loop,
+                                       with_load_input)
 from lpv_ident.mpc.ltv_mpc import LTVMPC, MPCConfig
 from lpv_ident.ros import model_codec
 from lpv_ident.ros.mpc_training import save_trained_state
@@ -122,14 +124,44 @@ def test_with_the_load_as_input_product_mode_learns_a_stable_np_mode_under_feedb
     assert max(poles['fuel and load']) < 0.05, poles
 
 
-def test_the_load_input_overlay_file_is_with_load_input_of_the_shipped_file():
+def test_under_noise_the_mpc_loop_identifier_keeps_its_models_in_use():
+    """
+    0.2 % noise on every sensor, the MPC (filtered start) on product-mode models online.
+
+    The identifier learns on the noisy identification flight, then the MPC flies tuning
+    flight 0 (180 s). With :func:`for_mpc_loop` (the load as input, least squares) every
+    model is used, its poles stay real and np stays nearer 100 % than under the governor
+    (measured 0.088 against 0.112 %); with the default 'auto' estimator this loop was lost
+    at 21.9 s (docs/mpc.md).
+    """
+    profile_seed, altitude, seed = TUNING_FLIGHTS[0]
+    settings = identifier_config(mode='product', delta_pct=0.005, range_min=PRODUCT_RANGES[0],
+                                 range_max=PRODUCT_RANGES[1])
+    identifier = MLOSELM(for_mpc_loop(settings))
+    k = identification_flight(identifier, altitude, seed=seed, noise=True)
+    config = MPCConfig(state_estimate='filtered')
+    flown = {'noise': True, 'seed': seed, 'profile': tuning_profile(profile_seed, altitude)}
+    loop = run_loop(altitude, 'mpc', config, 0.0, identifier, k + 10, **flown)
+    governor = run_loop(altitude, 'governor', config, 0.0, **flown)
+    fig, gov = loop.figures(config), governor.figures(config)
+    assert loop.status_counts == {'ok': loop.t_s.size - 1}
+    assert fig['governor_samples'] == 0
+    assert fig['np_max_dev_pct'] < gov['np_max_dev_pct'], (fig, gov)
+    assert all(fig[key] == 0 for key in fig if key.endswith('violations')), fig
+    poles = np.linalg.eigvals(identifier.model.to_physical().A)
+    assert np.all(poles.imag == 0.0) and np.all(np.abs(poles) <= LOAD_INPUT_RADIUS), poles
+
+
+def test_the_mpc_overlay_file_is_for_mpc_loop_of_the_shipped_file():
     from lpv_ident.identification.config import IdentifierConfig
     from lpv_ident.utils.params_file import load_ros_parameters
     config_dir = Path(__file__).resolve().parents[2] / 'config'
     params = load_ros_parameters(config_dir / 'identifier.yaml', 'identifier')
-    params.update(load_ros_parameters(config_dir / 'identifier_load_input.yaml', 'identifier'))
-    assert IdentifierConfig.from_dict(params) == with_load_input(
-        IdentifierConfig.from_yaml(config_dir / 'identifier.yaml'))
+    params.update(load_ros_parameters(config_dir / 'identifier_mpc.yaml', 'identifier'))
+    shipped = IdentifierConfig.from_yaml(config_dir / 'identifier.yaml')
+    assert IdentifierConfig.from_dict(params) == for_mpc_loop(shipped)
+    assert for_mpc_loop(shipped) == with_load_input(shipped).replace(
+        estimator=FEEDBACK_ESTIMATOR)
 
 
 def test_with_load_input_inserts_the_load_after_the_fuel():
