@@ -32,7 +32,7 @@
     max_iter: 4000
     input_source: command          # fuel flow being applied: own last command, or 'measured'
     input_mismatch_pct: 2.0        #   unless the measured one is further off than this, %
-    state_estimate: measured       # prediction start: 'measured' ng, np or 'filtered' (noisy)
+    state_estimate: filtered       # prediction start: 'filtered' (Kalman, any sensor) or 'measured' ng, np
     load_inertia_kgm2: 0.0         # > 0: the sample's load_kw is a measured disturbance of np;
                                    #   the simulator's UH-60A-class rotor: 0.781 per engine
     np_rated_rpm: 20900.0          #   power-turbine speed at 100 % np (T700)

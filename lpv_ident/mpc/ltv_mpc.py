@@ -140,7 +140,7 @@ class MPCConfig:
     max_iter: int = 4000
     input_source: str = 'command'
     input_mismatch_pct: float = 2.0
-    state_estimate: str = 'measured'
+    state_estimate: str = 'filtered'
     load_inertia_kgm2: float = 0.0
     np_rated_rpm: float = 20900.0
 

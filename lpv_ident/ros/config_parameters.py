@@ -227,8 +227,8 @@ MPC_FIELDS = {
                                    'this from the last command (percent of it) is used instead '
                                    '(the plant is not following the commands).', low=0.0,
                                    high=100.0),
-    'state_estimate': FieldDoc("Start of the prediction: 'measured' ng, np or 'filtered' (a "
-                               'Kalman filter of the state on the model, for noisy sensors).',
+    'state_estimate': FieldDoc("Start of the prediction: 'filtered' (a Kalman filter of the "
+                               "state on the model, for noisy sensors) or 'measured' ng, np.",
                                choices=STATE_ESTIMATES),
     'load_inertia_kgm2': FieldDoc('Rotor and drive-train inertia per engine reflected to the '
                                   "power-turbine shaft, kg m^2: the sample's load_kw then "

@@ -84,13 +84,14 @@ def test_under_noise_the_rate_limit_holds_on_what_is_sent(scenario, trained):
     """
     0.2 % noise on every sensor, the MPC on the plant's own linearization (bench --oracle).
 
-    With the measured fuel flow as the base of its moves the sensor's noise comes on top of
-    moves at the rate limit; with its own last command (the default) the limit holds.
+    From the measured start: with the measured fuel flow as the base of its moves the
+    sensor's noise comes on top of moves at the rate limit; with its own last command (the
+    default) the limit holds.
     """
     oracle = discrete_plant_model(0.0, 20.0, MPCConfig().sample_period_s)
     violations = {}
     for source in ('command', 'measured'):
-        config = MPCConfig(input_source=source)
+        config = MPCConfig(input_source=source, state_estimate='measured')
         identifier, k0 = trained()
         loop = run_loop(0.0, 'mpc', config, 0.0, identifier, k0, scenario=scenario,
                         noise=True, corrupt=lambda i, model: oracle)

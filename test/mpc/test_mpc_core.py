@@ -303,7 +303,7 @@ def test_reject_model_drops_the_model():
 
 def test_disturbance_estimate_makes_the_prediction_offset_free():
     """A constant unmodelled np drift: after two samples the estimate equals it."""
-    mpc = controller()
+    mpc = controller(state_estimate='measured')      # w_hat from the measured states
     drift = 0.01                                   # % per sample the model does not know
     x, u = X0.copy(), U0
     for k in range(3):
@@ -343,14 +343,17 @@ def noisy_loop(steps: int = 600, seed: int = 7, fuel_noise: bool = True, **chang
 
 def test_the_applied_fuel_is_the_last_command_not_the_noisy_sensor():
     """With input_source 'command' the fuel sensor's noise does not reach the commands."""
-    _, _, commands, _ = noisy_loop()
-    _, _, clean, _ = noisy_loop(fuel_noise=False)
-    np.testing.assert_array_equal(commands, clean)
+    for start in ('filtered', 'measured'):
+        _, _, commands, _ = noisy_loop(state_estimate=start)
+        _, _, clean, _ = noisy_loop(fuel_noise=False, state_estimate=start)
+        np.testing.assert_array_equal(commands, clean)
     # A light move weight drives the moves to the rate limit; the limit holds on what is
-    # sent only when the increments start from the command (not from the noisy reading).
+    # sent only when the increments start from the command (not from the noisy reading):
+    # from the measured start, whose noise makes every move large.
     limit = MPCConfig().du_max_gps / GPS_PER_KGPS * (1 + 1e-9)
-    _, _, fast, _ = noisy_loop(r_du=1e-3)
-    _, _, fast_measured, _ = noisy_loop(r_du=1e-3, input_source='measured')
+    _, _, fast, _ = noisy_loop(r_du=1e-3, state_estimate='measured')
+    _, _, fast_measured, _ = noisy_loop(r_du=1e-3, input_source='measured',
+                                        state_estimate='measured')
     assert np.max(np.abs(np.diff(fast))) <= limit
     assert np.sum(np.abs(np.diff(fast_measured)) > limit) > 50
 
@@ -368,8 +371,8 @@ def test_the_applied_fuel_is_measured_again_after_a_release():
 
 def test_filtered_state_estimate_under_noise():
     """The Kalman filter on the model: the prediction starts nearer the true np, moves less."""
-    _, true_np, measured_cmd, measured_start = noisy_loop()
-    mpc, true_np_f, filtered_cmd, filtered_start = noisy_loop(state_estimate='filtered')
+    _, true_np, measured_cmd, measured_start = noisy_loop(state_estimate='measured')
+    mpc, true_np_f, filtered_cmd, filtered_start = noisy_loop()    # the default
     assert mpc.observer is not None and mpc.observer.n_updates == true_np_f.size
     error_m = np.sqrt(np.mean((measured_start - true_np)[200:] ** 2))
     error_f = np.sqrt(np.mean((filtered_start - true_np_f)[200:] ** 2))
