@@ -65,6 +65,12 @@ BASE_FILES = {'engine_simulator': ('engine_simulator.yaml', 'engine_simulator_no
               'predictor': ('predictor.yaml',),
               'recorder': ('recorder.yaml',),
               'mpc_controller': ('mpc_controller.yaml',)}
+#: With --mpc: the identifier's overlay for models that drive the MPC (the load as input,
+#: least squares; lpv_ident.mpc.closed_loop.for_mpc_loop).
+MPC_IDENTIFIER_FILE = 'identifier_mpc.yaml'
+#: With --mpc: wall-clock seconds without a fuel command before the simulator's governor
+#: takes over (the simulator's fuel_command_timeout_s is in simulated seconds).
+MPC_SILENCE_WALL_S = 0.5
 
 
 def _stop_with_parent() -> None:
@@ -263,6 +269,10 @@ def overrides(args, n_consumers: int) -> dict:
         params['identifier']['state_file'] = str(Path(args.identifier_state).resolve())
     if args.mpc:
         sim['mode'] = 'external'
+        # The controller's silence limit in wall-clock time, whatever the speed-up: five node
+        # processes starting on shared cores can delay the first commands by a few tenths of a
+        # second, which at 2x real time is more than the default 0.5 simulated seconds.
+        sim['fuel_command_timeout_s'] = MPC_SILENCE_WALL_S * max(1.0, float(args.speed_up))
         params['mpc_controller'] = {}
     if args.bag:
         params['recorder'] = {'bag_path': str(Path(args.bag).resolve()),
@@ -320,7 +330,9 @@ class Suite:
     def _ros_args(self, names) -> List[str]:
         out = ['--ros-args']
         for name in names:
-            for file_name in BASE_FILES[name]:
+            files = BASE_FILES[name] + ((MPC_IDENTIFIER_FILE,) if (
+                name == 'identifier' and self.args.mpc) else ())
+            for file_name in files:
                 out += ['--params-file', str(config_dir() / file_name)]
         out += ['--params-file', str(self.params_file)]
         if self.args.namespace:
@@ -531,13 +543,13 @@ def summary(monitor: Monitor, elapsed_s: float, codes: Dict[str, int], args,
     return '\n'.join(lines)
 
 
-def trained_identifier_state(altitude_m: float, directory: Path) -> str:
+def trained_identifier_state(altitude_m: float, directory: Path, noise: bool = False) -> str:
     """Fly the MPC's identification flight in process; return the saved state file's path."""
     from lpv_ident.ros.mpc_training import save_trained_state
     path = directory / 'mpc_identifier_state.npz'
-    n_samples = save_trained_state(str(path), altitude_m)
+    n_samples = save_trained_state(str(path), altitude_m, noise=noise)
     print(f'identifier trained for the MPC on a {n_samples}-sample identification flight '
-          f'at {altitude_m:g} m (docs/mpc.md)', flush=True)
+          f'at {altitude_m:g} m{" with noise" if noise else ""} (docs/mpc.md)', flush=True)
     return str(path)
 
 
@@ -574,7 +586,8 @@ def _run(args, workdir: Path) -> int:
         # The training flight owns nothing but the work directory: a signal ends it at once.
         with STOP.interruptible('run_pipeline',
                                 cleanup=lambda: shutil.rmtree(workdir, ignore_errors=True)):
-            args.identifier_state = trained_identifier_state(args.altitude, workdir)
+            args.identifier_state = trained_identifier_state(args.altitude, workdir,
+                                                             args.noise)
     suite = Suite(args, workdir)
     env = suite.env
     print(f'suite on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, ROS_AUTOMATIC_DISCOVERY_RANGE='

@@ -75,10 +75,12 @@ def test_sigint_stops_every_node_cleanly_and_leaves_a_complete_bag(tmp_path):
 
 def test_runner_with_the_mpc_in_the_loop_holds_np(tmp_path):
     # Identification flight in process, then simulator (external fuel) + identifier
-    # (restored) + predictor + mpc_controller as processes, 10 s of the Figure 3 flight.
+    # (restored) + predictor + mpc_controller as processes, 10 s of the Figure 3 flight at
+    # the default 2x real time (the governor took over at start in 5 of 6 short runs before
+    # the silence limit was set in wall-clock time).
     scratch = tmp_path / 'tmp'
     scratch.mkdir()
-    proc, log = start_runner(tmp_path, '--mpc', '--duration', '10', '--speed-up', '1',
+    proc, log = start_runner(tmp_path, '--mpc', '--duration', '10',
                              '--quiet', env={'TMPDIR': str(scratch)})
     assert finish(proc, 240) == 0, log.read_text()
     assert list(scratch.iterdir()) == []   # the trained state and overrides were removed
