@@ -165,6 +165,17 @@ def test_the_mpc_overlay_file_is_for_mpc_loop_of_the_shipped_file():
         estimator=FEEDBACK_ESTIMATOR)
 
 
+def test_the_mpc_training_identifier_is_the_overlay_or_paper_mode():
+    from lpv_ident.identification.config import IdentifierConfig
+    from lpv_ident.ros.mpc_training import mpc_identifier_config
+    config_dir = Path(__file__).resolve().parents[2] / 'config'
+    assert mpc_identifier_config() == for_mpc_loop(
+        IdentifierConfig.from_yaml(config_dir / 'identifier.yaml'))
+    assert mpc_identifier_config('paper') == identifier_config()
+    with pytest.raises(InputError, match='mode must be one of'):
+        mpc_identifier_config('robust')
+
+
 def test_with_load_input_inserts_the_load_after_the_fuel():
     config = identifier_config()
     loaded = with_load_input(config)
