@@ -12,7 +12,8 @@ the same altitude) and
 
 Printed per altitude and controller: max and rms |np - 100 %|, limit violations (samples above
 ng / P3 / T44 limits, outside the Wf limits or beyond the Wf rate limit), fuel used per engine
-over the flight, samples under the governor (MPC fallback), and the QP solve time per sample
+over the flight, the rms fuel-flow move a sample (g/s), samples under the governor (MPC
+fallback), and the QP solve time per sample
 p50/p99 of the warm-started OSQP against the baseline run in the same process on the same QPs:
 a cold-started OSQP (fresh setup per sample, no warm start). Targets: MPC max deviation <= 1/2
 of the governor's, zero violations, warm p99 <= 5 ms.
@@ -132,8 +133,8 @@ def main() -> None:
           f'{", " + " ".join(args.set) if args.set else ""}'
           f'{", identifier " + " ".join(args.identifier_set) if args.identifier_set else ""}')
     header = ('altitude_m', 'controller', 'np_max_dev_pct', 'np_rms_dev_pct', 'violations',
-              'fuel_kg', 'governor_samples', 'qp_p50_ms', 'qp_p99_ms', 'cold_p50_ms',
-              'cold_p99_ms')
+              'fuel_kg', 'wf_move_rms_gps', 'governor_samples', 'qp_p50_ms', 'qp_p99_ms',
+              'cold_p50_ms', 'cold_p99_ms')
     print(' | '.join(header))
     verdicts = []
     for altitude in args.altitudes:
@@ -164,6 +165,7 @@ def main() -> None:
             violations = sum(fig[key] for key in fig if key.endswith('violations'))
             cells = (f'{altitude:g}', name, f"{fig['np_max_dev_pct']:.4f}",
                      f"{fig['np_rms_dev_pct']:.4f}", str(violations), f"{fig['fuel_kg']:.4f}",
+                     f"{fig['wf_move_rms_gps']:.3f}",
                      str(fig['governor_samples'])) + tuple(
                          v if isinstance(v, str) else f'{v:.3f}' for v in qp + cold)
             print(' | '.join(cells))

@@ -164,7 +164,12 @@ class LoopResult:
     status_counts: Dict[str, int] = field(default_factory=dict)
 
     def figures(self, config: MPCConfig, np_ref_pct: float = 100.0) -> Dict[str, float]:
-        """Max / rms np deviation (%), limit violations (samples), fuel used per engine (kg)."""
+        """
+        Max / rms np deviation (%), limit violations (samples), fuel used per engine (kg).
+
+        ``wf_move_rms_gps``: the rms fuel-flow change from one sample to the next (g/s), the
+        actuator's activity.
+        """
         dev = self.np_pct - np_ref_pct
         dt = config.sample_period_s
         rate = np.abs(np.diff(self.wf_kgps)) / dt
@@ -178,6 +183,7 @@ class LoopResult:
                                         | (self.wf_kgps > config.wf_max_kgps + 1e-9))),
             'wf_rate_violations': int(np.sum(rate > config.wf_rate_max_kgps_per_s * 1.000001)),
             'fuel_kg': float(np.sum(self.wf_kgps[:-1]) * dt),
+            'wf_move_rms_gps': float(np.sqrt(np.mean(np.diff(self.wf_kgps) ** 2)) * 1e3),
             'governor_samples': int(np.sum(self.mode == 0)),
         }
 
