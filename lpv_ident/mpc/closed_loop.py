@@ -85,7 +85,7 @@ def for_mpc_loop(config: IdentifierConfig) -> IdentifierConfig:
     The load power as a second input (:func:`with_load_input`) and least squares
     (``estimator`` FEEDBACK_ESTIMATOR): under the MPC's feedback with 0.2 % noise, the
     instrumental variables of the default 'auto' estimator gave models with a complex pair
-    of poles in place of the NG and NP modes, and the loop was lost within 22-106 s on the
+    of poles in place of the NG and NP modes, and the loop was lost within 22-84 s on the
     tuning flights; least squares kept real, stable modes and every model in use (docs/mpc.md).
     """
     return with_load_input(config).replace(estimator=FEEDBACK_ESTIMATOR)
