@@ -51,6 +51,7 @@ failed QP: the controller then holds the last safe command and, after ``release_
 fallback, releases the plant (no command) so that the engine's own governor takes over.
 """
 
+from collections import deque
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 import time
@@ -79,6 +80,9 @@ INPUT_SOURCES = ('command', 'measured')
 #: filter on the model (:class:`~lpv_ident.identification.state_observer.StateObserver`).
 STATE_ESTIMATES = ('measured', 'filtered')
 GPS_PER_KGPS = 1000.0
+#: Commands the controller remembers to recognise the one the plant applies when the last came
+#: late (``input_source`` 'command').
+RECENT_COMMANDS = 3
 #: The sample's load power per engine at the power-turbine shaft (``load_inertia_kgm2``).
 LOAD_NAME = 'load_kw'
 #: Allowed range of a measured value by name (the load power, kW); others need only be finite.
@@ -104,7 +108,10 @@ class MPCConfig:
     applied as the controller's own last command, not the measured one (whose noise would
     otherwise pass into every command and its rate), as long as the two agree within
     ``input_mismatch_pct`` percent of the command (otherwise the plant is not following the
-    commands and the measured value is used, counted in ``LTVMPC.n_input_mismatches``);
+    commands and the measured value is used, counted in ``LTVMPC.n_input_mismatches``); a
+    measured fuel flow that matches one of the RECENT_COMMANDS commands before the last (a
+    command that came late, and the plant still applies the one before) is taken as that
+    command for the state filter and the disturbance residuals (``LTVMPC.n_late_commands``);
     ``state_estimate`` 'filtered' starts the prediction from a Kalman filter of the state on
     the model instead of the measured ng, np. Measured load: ``load_inertia_kgm2`` (rotor
     and drive train inertia per engine reflected to the power-turbine shaft, kg m^2; 0 = no
@@ -346,7 +353,7 @@ class LTVMPC:
     ``w_hat`` / ``e_hat`` (filtered state / output disturbance), ``u_safe`` (last safe
     command, kg/s), ``fallback_since_s`` (start of the current fallback, None when solving),
     ``counts`` (steps per status), the last QP solution ``z``, ``command_kgps`` (the last
-    command sent), ``n_input_mismatches``, ``observer`` (the state filter with
+    command sent), ``n_input_mismatches``, ``n_late_commands``, ``observer`` (the state filter with
     ``state_estimate`` 'filtered'), ``measured_w`` / ``measured_g`` (the measured
     disturbances' terms of the state and output equations at the last step: the model's
     inputs after the fuel flow, and the load of ``load_inertia_kgm2``), ``measured`` (their
@@ -379,6 +386,9 @@ class LTVMPC:
         #: whose measured fuel flow was used instead because it differed from it.
         self.command_kgps: Optional[float] = None
         self.n_input_mismatches = 0
+        #: Steps whose measured fuel flow was an earlier command: the last one came late.
+        self.n_late_commands = 0
+        self._recent_commands = deque(maxlen=RECENT_COMMANDS)
         self.observer = (StateObserver(len(STATE_NAMES), len(INPUT_NAMES),
                                        len(OUTPUT_NAMES) - len(STATE_NAMES))
                          if config.state_estimate == 'filtered' else None)
@@ -552,6 +562,10 @@ class LTVMPC:
         """
         result = self._step(t_s, x, y, u_meas, measured or {})
         self.command_kgps = result.command_kgps
+        if result.command_kgps is None:
+            self._recent_commands.clear()
+        else:
+            self._recent_commands.append(result.command_kgps)
         return result
 
     def _take_measured(self, measured: Mapping[str, float]) -> list:
@@ -589,13 +603,17 @@ class LTVMPC:
         y = as_array('y', y, len(OUTPUT_NAMES))
         u0 = as_scalar('u_meas', u_meas, 0.0, 0.2)
         never_seen = self._take_measured(measured)
+        applied = u0                   # the fuel flow of this sample (filter, residuals)
         if cfg.input_source == 'command' and self.command_kgps is not None:
             # What is being applied, without the sensor's noise; unless the plant is not
-            # following the commands (its governor took over, a command was lost or late).
-            if abs(u0 - self.command_kgps) <= 0.01 * cfg.input_mismatch_pct * self.command_kgps:
-                u0 = self.command_kgps
-            else:
+            # following the commands (its governor took over, a command was lost).
+            match = self._applied_command(u0)
+            if match is None:
                 self.n_input_mismatches += 1
+            else:
+                u0 = self.command_kgps     # the base of the moves: the last command sent
+                applied = match
+                self.n_late_commands += int(match != self.command_kgps)
         if self.u_safe is None:
             self.u_safe = u0
         status, detail = self.model_status
@@ -623,9 +641,9 @@ class LTVMPC:
                 fuel_only = replace(model, B=model.B[:, :len(INPUT_NAMES)],
                                     D=model.D[:, :len(INPUT_NAMES)], f=model.f + self.measured_w,
                                     g=model.g + self.measured_g)
-                x = self.observer.update(fuel_only, x, [u0], outputs)
+                x = self.observer.update(fuel_only, x, [applied], outputs)
                 y = np.concatenate((x, outputs))
-        prev, self._prev = self._prev, (x.copy(), u0)
+        prev, self._prev = self._prev, (x.copy(), applied)
         if model is None:
             return self._fallback(t_s, status, detail)
         # Disturbance estimates (offset-free MPC): one-step state residual, output residual.
@@ -633,7 +651,7 @@ class LTVMPC:
         if prev is not None:
             w_raw = x - (model.A @ prev[0] + model.B[:, 0] * prev[1] + model.f + w_prev)
             self.w_hat += gain * (w_raw - self.w_hat)
-        e_raw = y - (model.C @ x + model.D[:, 0] * u0 + model.g + self.measured_g)
+        e_raw = y - (model.C @ x + model.D[:, 0] * applied + model.g + self.measured_g)
         self.e_hat += cfg.output_disturbance_gain * (e_raw - self.e_hat)
         P, q, A, low, high, gains, const = self._qp(x, u0)
         try:
@@ -659,6 +677,19 @@ class LTVMPC:
         np_pred = const[:, NP_ROW] + gains[:, NP_ROW, :] @ z[:n]
         return MPCResult(command, 'ok', '', np_pred, np.maximum(z[n:], 0.0), solve_s,
                          int(result.info.iter))
+
+    def _applied_command(self, u_meas: float) -> Optional[float]:
+        """
+        Return the newest remembered command the measured fuel flow matches, or None.
+
+        Newest first: the last command whenever it matches (its sensor noise, 0.2 %, is far
+        inside the tolerance), an earlier one only when the last is out of reach.
+        """
+        tolerance = 0.01 * self.config.input_mismatch_pct
+        for command in reversed(self._recent_commands):
+            if abs(u_meas - command) <= tolerance * command:
+                return command
+        return None
 
     def _fallback(self, t_s: float, status: str, detail: str,
                   solve_s: float = 0.0) -> MPCResult:

@@ -313,14 +313,16 @@ def test_disturbance_estimate_makes_the_prediction_offset_free():
     np.testing.assert_allclose(mpc.w_hat, [0.0, drift], atol=1e-12)
 
 
-def noisy_loop(steps: int = 600, seed: int = 7, fuel_noise: bool = True, **changes):
+def noisy_loop(steps: int = 600, seed: int = 7, fuel_noise: bool = True, late_every: int = 0,
+               **changes):
     """
     Close the loop on :func:`plant` with 0.2 % noise on every measurement.
 
     The fuel flow's reading is noisy after the first sample too, unless ``fuel_noise`` is
-    False (the same draws either way). The model is offered every sample, as the identifier
-    does; a load step of -0.3 % np at sample 100 (what the model does not know). Returns
-    (controller, true np, commands, the np each prediction started from).
+    False (the same draws either way). Every ``late_every``-th command (0: none) comes late:
+    the plant applies the one before for another sample. The model is offered every sample,
+    as the identifier does; a load step of -0.3 % np at sample 100 (what the model does not
+    know). Returns (controller, true np, commands, the np each prediction started from).
     """
     mpc = controller(**{'r_du': 10.0, **changes})
     rng = np.random.default_rng(seed)
@@ -337,7 +339,8 @@ def noisy_loop(steps: int = 600, seed: int = 7, fuel_noise: bool = True, **chang
         commands.append(result.command_kgps)
         starts.append(mpc.last_start[0][1])
         x = model.step(x, [u])[0] + ([0.0, -0.3 * (1 - 0.99)] if k >= 100 else 0.0)
-        u = result.command_kgps
+        if not late_every or k % late_every:
+            u = result.command_kgps
     return mpc, np.array(nps), np.array(commands), np.array(starts)
 
 
@@ -356,6 +359,22 @@ def test_the_applied_fuel_is_the_last_command_not_the_noisy_sensor():
                                         state_estimate='measured')
     assert np.max(np.abs(np.diff(fast))) <= limit
     assert np.sum(np.abs(np.diff(fast_measured)) > limit) > 50
+
+
+def test_a_late_command_is_recognised_not_replaced_by_the_noisy_sensor():
+    """
+    Every 7th command comes late (moves of several percent a sample, ``r_du`` 1e-3).
+
+    The measured fuel flow then matches the command before the last: the controller takes
+    that one as applied instead of falling back to the noisy measurement (with only the last
+    command remembered, as before, such samples were mismatches).
+    """
+    mpc = noisy_loop(r_du=1e-3, late_every=7)[0]
+    assert mpc.n_input_mismatches == 0
+    assert mpc.n_late_commands > 50                      # of 85 late ones in 600 samples
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr('lpv_ident.mpc.ltv_mpc.RECENT_COMMANDS', 1)
+        assert noisy_loop(r_du=1e-3, late_every=7)[0].n_input_mismatches > 50
 
 
 def test_the_applied_fuel_is_measured_again_after_a_release():

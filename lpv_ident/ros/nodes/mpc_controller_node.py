@@ -152,6 +152,7 @@ class MPCControllerNode(Node):
                   'model_k': self.model_k, 'commands_published': self.n_commands,
                   'bad_samples': self.n_bad_samples, 'last_error': self.last_error,
                   'input_mismatches': mpc.n_input_mismatches,
+                  'late_commands': mpc.n_late_commands,
                   'missing_inputs': mpc.n_missing_inputs,
                   'qp_p50_ms': f'{np.percentile(timed, 50) * 1e3:.3f}' if timed.size else '',
                   'qp_p99_ms': f'{np.percentile(timed, 99) * 1e3:.3f}' if timed.size else ''}
