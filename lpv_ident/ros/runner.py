@@ -269,8 +269,8 @@ def overrides(args, n_consumers: int) -> dict:
         params['identifier']['state_file'] = str(Path(args.identifier_state).resolve())
     if args.mpc:
         sim['mode'] = 'external'
-        # The controller's silence limit in wall-clock time, whatever the speed-up: five node
-        # processes starting on shared cores can delay the first commands by a few tenths of a
+        # The controller's silence limit in wall-clock time, whatever the speed-up: four or five
+        # node processes starting on shared cores can delay the first commands by a few tenths of a
         # second, which at 2x real time is more than the default 0.5 simulated seconds.
         sim['fuel_command_timeout_s'] = MPC_SILENCE_WALL_S * max(1.0, float(args.speed_up))
         params['mpc_controller'] = {}

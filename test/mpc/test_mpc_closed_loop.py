@@ -46,6 +46,12 @@ MODEL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def product_settings():
+    """Return the loop's identifier in product mode (the paper's threshold, product ranges)."""
+    return identifier_config(mode='product', delta_pct=0.005, range_min=PRODUCT_RANGES[0],
+                             range_max=PRODUCT_RANGES[1])
+
+
 @pytest.fixture(scope='module')
 def scenario(tmp_path_factory):
     """Return a 12 s profile: 4 s steady at 20 m/s, 0.6 m/s^2 to 23 m/s, hold (load steps)."""
@@ -110,8 +116,7 @@ def test_with_the_load_as_input_product_mode_learns_a_stable_np_mode_under_feedb
     the fuel's, an unstable NP mode (+2.5 1/s measured). With the load as second input the
     NP mode is the power turbine's near-integrator and the model is trusted.
     """
-    settings = identifier_config(mode='product', delta_pct=0.005, range_min=PRODUCT_RANGES[0],
-                                 range_max=PRODUCT_RANGES[1])
+    settings = product_settings()
     poles = {}
     for name, config in (('fuel', settings), ('fuel and load', with_load_input(settings))):
         identifier = MLOSELM(config)
@@ -136,8 +141,7 @@ def test_under_noise_the_mpc_loop_identifier_keeps_its_models_in_use():
     at 21.9 s (docs/mpc.md).
     """
     profile_seed, altitude, seed = TUNING_FLIGHTS[0]
-    settings = identifier_config(mode='product', delta_pct=0.005, range_min=PRODUCT_RANGES[0],
-                                 range_max=PRODUCT_RANGES[1])
+    settings = product_settings()
     identifier = MLOSELM(for_mpc_loop(settings))
     k = identification_flight(identifier, altitude, seed=seed, noise=True)
     config = MPCConfig(state_estimate='filtered')
